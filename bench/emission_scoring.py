@@ -112,6 +112,8 @@ def main() -> None:
     parser.add_argument("--per-call", type=int, default=300, help="rows for the per-call neuralmoves path")
     parser.add_argument("--repeats", type=int, default=2, help="timings per configuration (best kept)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--check-lut", action="store_true",
+                        help="also check that lut equals rounding then exact on the whole workload")
     args = parser.parse_args()
 
     from ecorust.emissions import load_suite
@@ -120,7 +122,8 @@ def main() -> None:
     started = time.perf_counter()
     frame = workload(args.steps, args.seed)
     print(f"workload: {frame.height:,} vehicle-steps, {frame.select('scenario_key', 'vehicle_id').n_unique():,} vehicles, "
-          f"{(frame['speed'] == 0).mean():.0%} idle steps, generated in {time.perf_counter() - started:.1f} s")
+          f"{(frame['speed'] == 0).mean():.0%} idle steps, {frame['speed'].n_chunks()} Arrow chunks per column "
+          f"(as pl.concat leaves them), generated in {time.perf_counter() - started:.1f} s")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs visible, "
           f"load average {os.getloadavg()[0]:.1f}")
 
@@ -128,12 +131,12 @@ def main() -> None:
     results: list[tuple[str, int, float, float]] = []
     rows = frame.height
     for threads in (1, 2):
-        wall, cpu = best_of(lambda: suite.score(frame, mode="exact", threads=threads), args.repeats)
+        wall, cpu = best_of(lambda threads=threads: suite.score(frame, mode="exact", threads=threads), args.repeats)
         results.append(("ecorust exact", threads, rows / wall, rows / cpu))
         suite.clear_lut()
-        wall, cpu = timed(lambda: suite.score(frame, mode="lut", threads=threads))
+        wall, cpu = timed(lambda threads=threads: suite.score(frame, mode="lut", threads=threads))
         results.append(("ecorust lut, cold cache", threads, rows / wall, rows / cpu))
-        wall, cpu = best_of(lambda: suite.score(frame, mode="lut", threads=threads), args.repeats)
+        wall, cpu = best_of(lambda threads=threads: suite.score(frame, mode="lut", threads=threads), args.repeats)
         results.append(("ecorust lut, warm cache", threads, rows / wall, rows / cpu))
     exact = suite.score(frame, mode="exact", threads=2)["co2_g"].to_numpy()
     torch_rates = {}
@@ -143,6 +146,15 @@ def main() -> None:
         torch_rates[threads] = (rows / wall, rows / cpu)
         results.append(("torch batched", threads, rows / wall, rows / cpu))
     difference = np.abs(exact - reference).max() / np.abs(reference).max()
+    if args.check_lut:
+        bins = suite.spec.lut_bins
+        rounded = frame.with_columns(
+            pl.Series(name, np.round(frame[name].to_numpy() / bins[name]) * bins[name])
+            for name in ("speed", "accel", "grade")
+        )
+        lut = suite.score(frame, mode="lut", threads=2)["co2_g"].to_numpy()
+        mismatches = int((lut != suite.score(rounded, mode="exact", threads=2)["co2_g"].to_numpy()).sum())
+        print(f"lut vs rounding then exact: {mismatches} mismatching rows of {rows:,}")
     call_wall, call_cpu = per_call(frame, args.per_call)
     results.append((f"neuralmoves.estimate_running_co2 per call ({args.per_call} rows)", 1, call_wall, call_cpu))
 

@@ -6,7 +6,15 @@ County, GA climate: no snow, so block (b) drops its snow rows) over a synthetic 
 straightforward Python way: ``itertools.product`` over the levels into a list of tuples, a Polars
 frame, joins for climate and inflow (the inner climate join drops the invalid snow rows), and
 the simulation key as a dense rank over the dynamic columns; it produces the same columns as
-ecorust (scenario id, levels, key, inflow, temperature, humidity, powertrain shares).
+ecorust (scenario id, levels, key, inflow, temperature, humidity, powertrain shares). Before
+timing, ``--check`` (default 16,000 rows) writes both to Parquet and asserts the same content:
+equal rows once sorted by the factor levels (Enum vs String compared as text, floats to 1e-12),
+``scenario_id`` a permutation of 0..n-1 in both, and the two key numberings a bijection.
+
+Parquet: ecorust writes ``scenarios.parquet`` with its Rust writer (every column dictionary- or
+delta-encoded from level ids, one row group per 131,072-row chunk) and ``simulation_keys.parquet``
+with Polars. Both sides use the same settings: zstd level 1 pages and column statistics (min,
+max, null count) for both files; the reference uses Polars' ``write_parquet`` defaults otherwise.
 
 Every (workload, size) runs in a fresh subprocess so that its peak resident memory (ru_maxrss,
 including the interpreter and Polars, about 150 MB) can be reported. Times are the best of
@@ -96,6 +104,42 @@ def reference_run(table, climate, output: Path | None):  # noqa: ANN001, ANN201
     return frame.height, keys.height
 
 
+def check_same_content(rows: int) -> None:
+    """Write both to Parquet and assert the same content (see the module docstring)."""
+    import numpy as np
+    import polars as pl
+
+    from ecorust.datasets import climate_table
+
+    table = synthetic_table(max(1, rows // PER_INTERSECTION))
+    climate = climate_table("13121")
+    with tempfile.TemporaryDirectory() as ours_dir, tempfile.TemporaryDirectory() as theirs_dir:
+        ecorust_run(table, climate, Path(ours_dir))
+        reference_run(table, climate, Path(theirs_dir))
+        ours = pl.read_parquet(Path(ours_dir) / "scenarios.parquet")
+        theirs = pl.read_parquet(Path(theirs_dir) / "scenarios.parquet")
+        ours_keys = pl.read_parquet(Path(ours_dir) / "simulation_keys.parquet")
+        theirs_keys = pl.read_parquet(Path(theirs_dir) / "simulation_keys.parquet")
+    assert set(ours.columns) == set(theirs.columns), (ours.columns, theirs.columns)
+    assert ours.height == theirs.height and ours_keys.height == theirs_keys.height
+    ours = ours.with_columns(pl.col(pl.Enum).cast(pl.String))
+    order = ["block", "intersection_id", "penetration", "hour", "season", "weather", "powertrain"]
+    ours, theirs = ours.sort(order), theirs.select(ours.columns).sort(order)
+    for name in ours.columns:
+        if name == "scenario_id":
+            for frame in (ours, theirs):
+                assert frame[name].cast(pl.Int64).sort().to_list() == list(range(frame.height))
+        elif name == "simulation_key":
+            continue  # numbered differently (first appearance vs dense rank): a bijection, below
+        elif ours[name].dtype == pl.Float64:
+            assert np.allclose(ours[name].to_numpy(), theirs[name].cast(pl.Float64).to_numpy(),
+                               rtol=1e-12, atol=0, equal_nan=True), name
+        else:
+            assert ours[name].equals(theirs[name].cast(ours[name].dtype)), name
+    pairs = pl.DataFrame({"ours": ours["simulation_key"], "theirs": theirs["simulation_key"].cast(pl.UInt32)})
+    assert pairs.unique().height == ours_keys.height == pairs["ours"].n_unique() == pairs["theirs"].n_unique()
+
+
 def worker(kind: str, sink: str, rows: int, repeat: int) -> dict[str, float]:
     from ecorust.datasets import climate_table
 
@@ -118,12 +162,17 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1_000_000, 10_000_000])
     parser.add_argument("--reference-max", type=int, default=1_000_000, help="largest size to run the reference at")
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--check", type=int, default=16_000, metavar="ROWS",
+                        help="rows of the same-content check before timing (0: skip)")
     parser.add_argument("--worker", nargs=3, metavar=("KIND", "SINK", "ROWS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         kind, sink, rows = args.worker
         print(json.dumps(worker(kind, sink, int(rows), args.repeat)))
         return
+    if args.check:
+        check_same_content(args.check)
+        print(f"same content as the reference at {args.check:,} rows (Parquet, both files)")
 
     def measure(kind: str, sink: str, rows: int) -> dict[str, float]:
         repeat = args.repeat if kind == "ecorust" else 1

@@ -4,23 +4,34 @@ Workload: a 4-way intersection, 2 lanes per approach, 600 veh/h per approach, gh
 900 s at 0.5 s steps (1800 steps), seed 0. Modes, all on the same network and demand:
 
 - ``sumo (no Python, no outputs)``: libsumo, one ``simulationStep(end)`` call, no output files
-  — SUMO's own speed, the reference;
+  — SUMO's own speed, the reference of the ``vs SUMO`` column;
+- ``sumo + outputs``: the same with the FCD and trip-info outputs that ``human`` writes;
 - ``human`` / ``glosa``: :class:`ecorust.sumo.Simulation` with no Python per step (SUMO writes
   the trajectories as Parquet FCD and trip info), penetration 0 / 0.5;
-- ``random (full observations)``: penetration 1.0, every step the observation of every
-  controlled vehicle is built (:mod:`ecorust.control.observation`) and a random acceleration,
-  uniform in [0, 2] m/s² (SUMO's safe-speed rule brakes where needed, so the random walk does not
-  gridlock the junction and SUMO's own work per vehicle-step stays comparable), is applied to
-  each (lane-change hand-over checks included);
+- ``random (full observations + control)``: penetration 1.0, every step the observation of
+  every controlled vehicle is built (:mod:`ecorust.control.observation`, through the compiled
+  kernel) and a random acceleration, uniform in [0, 2] m/s² (SUMO's safe-speed rule brakes where
+  needed, so the random walk does not gridlock the junction and SUMO's own work per vehicle-step
+  stays comparable), is applied to each (lane-change hand-over checks included); once without
+  outputs (``Simulation(record=False)``, meant for RL training; compare with ``sumo``) and once
+  with FCD + trip info (compare with ``sumo + outputs``);
+- ``floor``: no ecorust per step — the ``random`` run's own ``setSpeed``/``setSpeedMode`` calls,
+  recorded, replayed step by step after the same state read (vehicle ids and lane ids, then
+  speed, lane position and signals of the vehicles on the modeled lanes): the same simulation
+  with nothing but the state read and the control calls, i.e. the least this loop can cost
+  through libsumo's API; ``floor (subscription)`` reads the state through the ``TL`` context
+  subscription instead (``Simulation``'s state read before the kernel);
 - ``TraCI loop``: the same control loop over TraCI's socket the way the study's benchmark code
   (IntersectionZoo's ``TrafficState``) drives SUMO: a variable subscription per vehicle, one
   ``getAllSubscriptionResults`` per step, Python state per vehicle, per-lane sorting for leaders
   and followers, and one ``slowDown`` per controlled vehicle.
 
-Vehicle-steps are counted from SUMO's FCD output of each mode (every vehicle on the network at
-every step). Both wall time and CPU time are reported; the ratios use CPU time (this process,
-plus the SUMO server process for TraCI), which stays meaningful on a machine shared with other
-jobs. Run: ``.venv/bin/python bench/simulation.py [--steps 1800]``.
+Vehicle-steps are counted from SUMO's FCD output (every vehicle on the network at every step);
+runs without outputs take the count of the identical run with outputs (same seed and control:
+checked), TraCI counts the vehicles it controls each step. Each mode runs ``--repeat`` times,
+interleaved, and the table shows the fastest run (wall and CPU separately): on a shared machine
+the minimum is the least disturbed measurement. CPU time is this process's plus, for TraCI, the
+SUMO server's. Run: ``.venv/bin/python bench/simulation.py [--steps 1800] [--repeat 3]``.
 """
 
 from __future__ import annotations
@@ -35,11 +46,9 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
-
 from ecorust.control import Controller
 from ecorust.sumo import Leg, Scenario, Simulation, default_plan
 from ecorust.sumo.simulation import _libsumo
-
 
 #: Range of the benchmark's random accelerations (m/s²): SUMO's safe speed does the braking, so
 #: the random walk neither gridlocks the junction nor changes SUMO's own work per vehicle-step.
@@ -61,7 +70,7 @@ class RandomDrift(Controller):
 class Clock:
     """Wall and CPU time (own process and finished children) between start and stop."""
 
-    def __enter__(self) -> "Clock":
+    def __enter__(self) -> Clock:
         self.wall = time.perf_counter()
         times = os.times()
         self.cpu = times.user + times.system + times.children_user + times.children_system
@@ -83,44 +92,167 @@ def vehicle_steps(simulation: Simulation) -> int:
     return pl.scan_parquet(simulation._run_dir / "fcd.parquet").select(pl.len()).collect().item()
 
 
-def run_sumo_only(steps: int, count: int) -> tuple[Clock, int]:
-    """libsumo alone: the network, routes and program of `human`, one call, no outputs.
-
-    ``count`` is the vehicle-steps of the `human` run (same network, demand and dynamics).
-    """
-    simulation = Simulation(scenario(0.0, steps), "human")
-    simulation.reset(0)
-    simulation.finish_raw()
+def sumo_command(simulation: Simulation, outputs: bool = False) -> list[str]:
+    """The SUMO command of a prepared simulation's network, routes and program (no devices)."""
     assert simulation._run_dir is not None and simulation.info is not None
-    libsumo = _libsumo()
     command = [
         "sumo", "--net-file", str(simulation.info.net_file), "--route-files", str(simulation._run_dir / "routes.rou.xml"),
         "--step-length", "0.5", "--seed", "0", "--no-step-log", "true", "--no-warnings", "true", "--time-to-teleport", "-1",
         "--additional-files", str(simulation.directory / "network" / "tls.add.xml"),
     ]
-    libsumo.start(command)
+    if outputs:  # the outputs Simulation(record=True) asks for
+        run_dir = simulation._run_dir
+        command += [
+            "--fcd-output", str(run_dir / "bench-fcd.parquet"), "--fcd-output.acceleration", "true",
+            "--fcd-output.attributes", "id,speed,acceleration,lane,pos,slope",
+            "--tripinfo-output", str(run_dir / "bench-tripinfo.parquet"),
+            "--tripinfo-output.write-undeparted", "true", "--tripinfo-output.write-unfinished", "true",
+        ]
+    return command
+
+
+def run_sumo_only(steps: int, outputs: bool = False) -> tuple[Clock, int]:
+    """libsumo alone: the network, routes and program of `human`, one ``simulationStep`` call.
+
+    Vehicle-steps: from the FCD output with ``outputs``; 0 without (the caller takes the count
+    of the identical run with outputs).
+    """
+    simulation = Simulation(scenario(0.0, steps), "human")
+    simulation.reset(0)
+    simulation.finish_raw()
+    libsumo = _libsumo()
+    libsumo.start(sumo_command(simulation, outputs))
     with Clock() as clock:
         libsumo.simulationStep(steps * 0.5)
     libsumo.close()
+    assert simulation._run_dir is not None
+    fcd = simulation._run_dir / "bench-fcd.parquet"
+    count = pl.scan_parquet(fcd).select(pl.len()).collect().item() if outputs else 0
     simulation.close()
     return clock, count
 
 
-def run_mode(controller, penetration: float, steps: int) -> tuple[Clock, int]:
-    simulation = Simulation(scenario(penetration, steps), controller)
+def record_commands(steps: int) -> tuple[list[list[tuple[int, str, float]]], int]:
+    """The libsumo control calls of the ``random`` run, per step, and its vehicle count.
+
+    An untimed ``random p=1.0`` run with every ``setSpeed``/``setSpeedMode`` call recorded (and
+    passed on, so the run is the benchmarked one). Returns the calls made before each
+    ``simulationStep`` (kind 0 ``setSpeed``, 1 ``setSpeedMode``) and the sum over steps of the
+    vehicles in the network, which the replay must reproduce.
+    """
+    simulation = Simulation(scenario(1.0, steps), RandomDrift(), record=False)
+    simulation.reset(0)
+    libsumo = simulation._sumo
+    vehicle = libsumo.vehicle
+    real_speed, real_mode, real_fast = vehicle.setSpeed, vehicle.setSpeedMode, simulation._set_speed
+    current: list[tuple[int, str, float]] = []
+
+    def speed(vehicle_id: str, value: float) -> None:
+        current.append((0, vehicle_id, value))
+        real_fast(vehicle_id, value)
+
+    def mode(vehicle_id: str, value: int) -> None:
+        current.append((1, vehicle_id, value))
+        real_mode(vehicle_id, value)
+
+    vehicle.setSpeed, vehicle.setSpeedMode, simulation._set_speed = speed, mode, speed
+    calls, present = [], 0
+    try:
+        act = simulation.controller.act
+        while not simulation.done:
+            observation = simulation.observations()
+            simulation.step(act(observation.values, observation.vehicle_ids) if len(observation) else None)
+            calls.append(current[:])
+            current.clear()
+            present += libsumo.vehicle.getIDCount()
+    finally:
+        vehicle.setSpeed, vehicle.setSpeedMode = real_speed, real_mode
+        simulation.close()
+    return calls, present
+
+
+def run_floor(steps: int, commands: tuple[list, int], subscription: bool = False) -> tuple[Clock, int]:
+    """The least this control loop costs through libsumo's API: read the state, replay the calls.
+
+    Same network, demand and SUMO work as ``random p=1.0`` (its recorded ``setSpeed`` /
+    ``setSpeedMode`` calls are replayed step by step, so the run is the same: checked by the
+    vehicle count), with no ecorust per step. Default (the way ``Simulation`` reads): every step
+    the vehicle ids and lane ids, then speed, lane position and signals of the vehicles on the
+    modeled lanes. ``subscription``: instead the context subscription on ``TL`` that
+    ``Simulation`` used before the kernel (same radius and variables), read every step.
+    Vehicle-steps: 0 (the caller takes those of the identical ``random`` run).
+    """
+    from ecorust.sumo.simulation import (
+        _CMD_GET_VEHICLE_VARIABLE,
+        _VAR_LANE_ID,
+        _VAR_LANEPOSITION,
+        _VAR_SIGNALS,
+        _VAR_SPEED,
+    )
+
+    calls, expected = commands
+    simulation = Simulation(scenario(1.0, steps), RandomDrift(), record=False)
+    simulation.reset(0)
+    simulation._shutdown()
+    assert simulation.info is not None
+    info = simulation.info
+    modeled = set(simulation._lane)
+    libsumo = _libsumo()
+    libsumo.start(sumo_command(simulation))
+    raw = libsumo._libsumo
+    step, vehicle_count = raw.simulation_step, raw.vehicle_getIDCount
+    setters = (raw.vehicle_setSpeed, raw.vehicle_setSpeedMode)
+    get_ids, get_lane, get_speed, get_position, get_signals = (
+        raw.vehicle_getIDList, raw.vehicle_getLaneID, raw.vehicle_getSpeed, raw.vehicle_getLanePosition,
+        raw.vehicle_getSignals)
+    if subscription:
+        reach = [info.approach_length_m(leg) for leg in info.approach_edges]
+        reach += [info.edge_length_m.get(edge, 0.0) for edge in info.exit_edges.values()]
+        libsumo.junction.subscribeContext("TL", _CMD_GET_VEHICLE_VARIABLE, max(reach) + 25.0,
+                                          [_VAR_SPEED, _VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SIGNALS])
+        read = raw.junction_getContextSubscriptionResults
+    present = 0
+    with Clock() as clock:
+        for index in range(steps):
+            if index:
+                if subscription:
+                    read("TL")
+                else:
+                    ids = get_ids()
+                    kept = [vehicle_id for vehicle_id, lane in zip(ids, map(get_lane, ids))
+                            if lane in modeled or lane.startswith(":TL_")]
+                    list(map(get_speed, kept)), list(map(get_position, kept)), list(map(get_signals, kept))
+            for kind, vehicle_id, value in calls[index]:
+                setters[kind](vehicle_id, value)
+            step(0.0)
+            present += vehicle_count()
+    libsumo.close()
+    simulation.close()
+    if present != expected:
+        raise RuntimeError(f"the replay diverged from the recorded run ({present} != {expected} vehicle-steps)")
+    return clock, 0
+
+
+def run_mode(controller, penetration: float, steps: int, record: bool = True) -> tuple[Clock, int]:
+    """One ``Simulation`` run; vehicle-steps from its FCD (``record=False``: observed rows only)."""
+    simulation = Simulation(scenario(penetration, steps), controller, record=record)
     simulation.reset(0)
     simulation.sumo_cpu_s = 0.0
+    observed = 0
     with Clock() as clock:
         if simulation.controller.needs_observations:
             act = simulation.controller.act
             while not simulation.done:
                 observation = simulation.observations()
+                observed += len(observation)
                 simulation.step(act(observation.values, observation.vehicle_ids) if len(observation) else None)
         else:
             simulation.advance()
-        simulation.finish_raw()
-    count = vehicle_steps(simulation)
+        if record:
+            simulation.finish_raw()
+    count = vehicle_steps(simulation) if record else 0
     clock.sumo = simulation.sumo_cpu_s
+    clock.observed = observed
     simulation.close()
     return clock, count
 
@@ -191,37 +323,69 @@ def run_traci(steps: int) -> tuple[Clock, int]:
     return clock, count
 
 
+def best(runs: list[tuple[Clock, int]]) -> tuple[Clock, int]:
+    """Fastest of repeated runs: minimum CPU and minimum wall time (each the least disturbed)."""
+    counts = {count for _, count in runs}
+    if len(counts) != 1:
+        raise RuntimeError(f"repeated runs simulated different vehicle-steps: {sorted(counts)}")
+    clock = min((clock for clock, _ in runs), key=lambda clock: clock.cpu)
+    clock.wall = min(clock.wall for clock, _ in runs)
+    return clock, runs[0][1]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1800)
     parser.add_argument("--traci-steps", type=int, default=600, help="TraCI is slow: fewer steps (rate is per vehicle-step)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per mode (interleaved); the fastest is reported")
     args = parser.parse_args()
     tempfile.tempdir = tempfile.gettempdir()
-    results = []
-    for label, controller, penetration in (
-        ("human (no Python per step)", "human", 0.0),
-        ("glosa p=0.5 (no Python per step)", "glosa", 0.5),
-        ("random p=1.0 (full observations + control)", RandomDrift(), 1.0),
-    ):
-        clock, count = run_mode(controller, penetration, args.steps)
-        results.append((label, count, clock))
-    clock, count = run_sumo_only(args.steps, results[0][1])
-    results.insert(0, ("sumo (no Python, no outputs)", count, clock))
-    clock, count = run_traci(args.traci_steps)
-    results.append((f"TraCI loop p=1.0 ({args.traci_steps} steps)", count, clock))
-    reference = results[0][1] / results[0][2].cpu
-    traci_rate = results[-1][1] / results[-1][2].cpu
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}, load average "
-          f"{os.getloadavg()[0]:.1f} (shared CPU: wall times are noisy, ratios use CPU time)")
-    print(f"workload: 4-way, 2 lanes, 600 veh/h per approach, {args.steps} steps of 0.5 s, seed 0")
-    print(f"| {'mode':46s} | {'veh-steps':>9s} | {'wall s':>7s} | {'CPU s':>7s} | {'in SUMO':>7s} | {'veh-steps/CPU s':>15s} | {'vs SUMO':>7s} | {'vs TraCI':>8s} |")
-    print(f"|{'-' * 48}|{'-' * 11}|{'-' * 9}|{'-' * 9}|{'-' * 9}|{'-' * 17}|{'-' * 9}|{'-' * 10}|")
+    steps = args.steps
+    commands = record_commands(steps)
+    modes = {
+        "sumo (no Python, no outputs)": lambda: run_sumo_only(steps),
+        "sumo + outputs (FCD, trip info)": lambda: run_sumo_only(steps, outputs=True),
+        "human (no Python per step)": lambda: run_mode("human", 0.0, steps),
+        "glosa p=0.5 (no Python per step)": lambda: run_mode("glosa", 0.5, steps),
+        "random p=1.0, no outputs": lambda: run_mode(RandomDrift(), 1.0, steps, record=False),
+        "random p=1.0 + outputs (FCD, trip info)": lambda: run_mode(RandomDrift(), 1.0, steps),
+        "floor: state read + recorded calls replayed": lambda: run_floor(steps, commands),
+        "floor (subscription read) + calls replayed": lambda: run_floor(steps, commands, subscription=True),
+        f"TraCI loop p=1.0 ({args.traci_steps} steps)": lambda: run_traci(args.traci_steps),
+    }
+    runs: dict[str, list] = {label: [] for label in modes}
+    loads = []
+    for _ in range(max(1, args.repeat)):
+        for label, mode in modes.items():  # interleaved: a load change hits every mode alike
+            runs[label].append(mode())
+            loads.append(os.getloadavg()[0])
+    no_outputs, with_outputs = runs["random p=1.0, no outputs"], runs["random p=1.0 + outputs (FCD, trip info)"]
+    if {clock.observed for clock, _ in no_outputs} != {clock.observed for clock, _ in with_outputs}:
+        raise RuntimeError("the runs with and without outputs differ: cannot share the vehicle-step count")
+    runs["random p=1.0, no outputs"] = [(clock, with_outputs[0][1]) for clock, _ in no_outputs]
+    for label in ("floor: state read + recorded calls replayed", "floor (subscription read) + calls replayed"):
+        runs[label] = [(clock, with_outputs[0][1]) for clock, _ in runs[label]]
+    sumo_count = runs["sumo + outputs (FCD, trip info)"][0][1]
+    runs["sumo (no Python, no outputs)"] = [(clock, sumo_count) for clock, _ in runs["sumo (no Python, no outputs)"]]
+    results = [(label, *reversed(best(label_runs))) for label, label_runs in runs.items()]
+    rates = {label: count / clock.cpu for label, count, clock in results}
+    walls = {label: count / clock.wall for label, count, clock in results}
+    reference = {"cpu": rates["sumo (no Python, no outputs)"], "wall": walls["sumo (no Python, no outputs)"]}
+    traci_label = results[-1][0]
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}; load average "
+          f"{min(loads):.1f}–{max(loads):.1f} during the runs (shared CPU: fastest of {args.repeat} interleaved runs)")
+    print(f"workload: 4-way, 2 lanes, 600 veh/h per approach, {steps} steps of 0.5 s, seed 0")
+    header = (f"| {'mode':46s} | {'veh-steps':>9s} | {'wall s':>7s} | {'CPU s':>7s} | {'in SUMO':>7s} | {'veh-steps/CPU s':>15s} "
+              f"| {'vs SUMO':>7s} | {'vs TraCI':>8s} | {'wall vs SUMO':>12s} | {'wall vs TraCI':>13s} |")
+    print(header)
+    print("|" + "|".join("-" * (len(cell) + 0) for cell in header.split("|")[1:-1]) + "|")
     for label, count, clock in results:
-        rate = count / clock.cpu
         share = f"{clock.sumo / clock.cpu:7.0%}" if getattr(clock, "sumo", None) else f"{'':7s}"
-        print(f"| {label:46s} | {count:9d} | {clock.wall:7.2f} | {clock.cpu:7.2f} | {share} | {rate:15.0f} | {rate / reference:7.2f} | {rate / traci_rate:8.1f} |")
-    print("`in SUMO`: share of the run's CPU time inside SUMO's simulationStep (output writing included); "
-          "the rest is ecorust's Python (observations, control, reading the outputs).")
+        print(f"| {label:46s} | {count:9d} | {clock.wall:7.2f} | {clock.cpu:7.2f} | {share} | {rates[label]:15.0f} "
+              f"| {rates[label] / reference['cpu']:7.2f} | {rates[label] / rates[traci_label]:8.1f} "
+              f"| {walls[label] / reference['wall']:12.2f} | {walls[label] / walls[traci_label]:13.1f} |")
+    print("Ratios are per vehicle-step. `vs SUMO`/`vs TraCI`: CPU-time rates; `wall vs ...`: wall-time rates. "
+          "`in SUMO`: share of the run's CPU time inside SUMO's simulationStep (output writing included).")
     return 0
 
 

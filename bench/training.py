@@ -12,7 +12,11 @@ Workloads (each printed as a row: workload, size, ours, baseline, ratio, cores):
 4. ``ppo-train``: end-to-end samples/s of ``ppo.train`` on the toy environment.
 
 5. ``--evaluate DIR``: the learning target on held-out environments (see
-   :mod:`ecorust.rl.evaluate`): policy ``DIR`` vs ``human`` and ``glosa``.
+   :mod:`ecorust.rl.evaluate`): policy ``DIR`` vs ``human``, ``glosa`` and the
+   signal-anticipation rule ``anticipate`` (:mod:`ecorust.rl.teacher`).
+6. ``--bound``: the signal-free bound on the same held-out environments
+   (:func:`ecorust.rl.evaluate.signal_free_bound`): the CO2 per vehicle of human drivers who
+   never meet a red light, against the real signal — the most any signal-aware controller can cut.
 
 Run: ``.venv/bin/python bench/training.py [--sumo] [--partition P]`` or
 ``.venv/bin/python bench/training.py --evaluate data/policies/P/pi1 [--environments 20 --seeds 5]``.
@@ -130,7 +134,7 @@ def evaluate(policies: list[str], environments: int, seeds: int, workers: int, h
     from ecorust.rl.training import split_environments
 
     partition = json.loads((Path(policies[0]) / "policy.json").read_text())["partition"]
-    controllers = {"human": "human", "glosa": "glosa"}
+    controllers = {"human": "human", "glosa": "glosa", "anticipate": "anticipate"}
     for path in policies:
         meta = json.loads((Path(path) / "policy.json").read_text())
         if meta["partition"] != partition:
@@ -151,6 +155,30 @@ def evaluate(policies: list[str], environments: int, seeds: int, workers: int, h
               f"{row['co2_cut_env_median_pct']:.1f} | {row['throughput_vph']:.0f} | {row['throughput_ok_share']:.0%} |")
 
 
+def bound(partition: str, environments: int, seeds: int, workers: int, horizon: int, output: str | None) -> None:
+    from ecorust.rl.evaluate import signal_free_bound
+    from ecorust.rl.training import split_environments
+
+    held_out = split_environments()[1][:environments].tolist()
+    start = time.perf_counter()
+    frame = signal_free_bound(partition, held_out, seeds=range(seeds), workers=workers, horizon_steps=horizon)
+    if output:
+        frame.write_csv(output)
+    per_env = frame.group_by("environment").agg(pl_mean("signal_g_per_vehicle"), pl_mean("free_g_per_vehicle")).sort("environment")
+    signal, free = per_env["signal_g_per_vehicle"].mean(), per_env["free_g_per_vehicle"].mean()
+    cuts = 100.0 * (1.0 - per_env["free_g_per_vehicle"] / per_env["signal_g_per_vehicle"])
+    print(f"partition {partition}: {len(held_out)} held-out environments × {seeds} seeds, {horizon} steps, {time.perf_counter() - start:.0f} s")
+    print(f"human CO2 per vehicle with the signal {signal:.1f} g, without any red light {free:.1f} g: "
+          f"signal-free bound {100.0 * (1.0 - free / signal):.1f} % (per environment: median {cuts.median():.1f} %, "
+          f"range {cuts.min():.1f} … {cuts.max():.1f} %)")
+
+
+def pl_mean(column: str):
+    import polars as pl
+
+    return pl.col(column).mean()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sumo", action="store_true", help="also benchmark the SUMO environment")
@@ -161,7 +189,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--horizon", type=int, default=1500, help="measured steps per run (default 1500)")
     parser.add_argument("--csv", help="write the per-run table here")
+    parser.add_argument("--bound", action="store_true", help="measure the signal-free bound on the held-out environments instead")
     args = parser.parse_args()
+    if args.bound:
+        bound(args.partition, args.environments, args.seeds, args.workers, args.horizon, args.csv)
+        return
     if args.evaluate:
         evaluate(args.evaluate, args.environments, args.seeds, args.workers, args.horizon, args.csv)
         return

@@ -18,12 +18,29 @@ class ScenarioEnumerator:
     ) -> None: ...
     def plan(self) -> list[tuple[str, int, list[int], int]]: ...
     def next_chunk(self, max_rows: int) -> dict[str, object] | None: ...
+    def write_chunk(
+        self, writer: ScenarioParquetWriter, max_rows: int, collect: bool = False
+    ) -> tuple[int, dict[str, object] | None] | None: ...
     def keys(self) -> dict[str, object]: ...
     def dropped(self) -> list[list[int]]: ...
     @property
     def done(self) -> bool: ...
     @property
     def key_count(self) -> int: ...
+
+class ScenarioParquetWriter:
+    def __init__(
+        self,
+        enumerator: ScenarioEnumerator,
+        path: str,
+        columns: list[tuple[str, str, int, str, object]],
+        metadata: list[tuple[str, str]],
+        level: int,
+        threads: int = 0,
+    ) -> None: ...
+    @property
+    def rows(self) -> int: ...
+    def finish(self) -> None: ...
 
 def scenario_partition_of(
     num_lane: _npt.NDArray[_np.int64],
@@ -65,7 +82,7 @@ class EmissionSuite:
     ) -> None: ...
     def score(
         self,
-        columns: list[_npt.NDArray[_np.float64]],
+        columns: list[_npt.NDArray[_np.float64] | list[_npt.NDArray[_np.float64]]],
         model_index: _npt.NDArray[_np.int64],
         conditions: _npt.NDArray[_np.float64],
         dt_s: float,
@@ -79,3 +96,67 @@ class EmissionSuite:
     def lut_cached_values(self) -> int: ...
     def clear_lut(self) -> None: ...
     def __len__(self) -> int: ...
+
+class ModelTable:
+    def __init__(
+        self,
+        classes: list[int],
+        fuels: list[str],
+        zero_emission: list[bool],
+        first_year: int,
+        years: int,
+        table: list[int],
+    ) -> None: ...
+    def resolve(
+        self,
+        classes: list[_npt.NDArray[_np.int64]],
+        years: list[_npt.NDArray[_np.int64]],
+        fuel: list[
+            tuple[_npt.NDArray[_np.uint8] | None, _npt.NDArray[_np.int64] | None, list[_npt.NDArray[_np.uint8]]]
+        ],
+        threads: int | None = None,
+    ) -> tuple[_npt.NDArray[_np.int64], tuple[str, int] | None]: ...
+
+# --- control (crates/ecorust-py/src/control.rs; private API of ecorust.sumo.Simulation) ---------
+class ObservationKernel:
+    def __init__(
+        self,
+        lane_ids: list[str],
+        lane_ints: _npt.NDArray[_np.int64],
+        lane_floats: _npt.NDArray[_np.float64],
+        next_edge_code: int,
+        link_table: _npt.NDArray[_np.int64],
+    ) -> None: ...
+    def set_run(
+        self,
+        vehicle_rows: dict[str, int],
+        eco: _npt.NDArray[_np.bool_],
+        turn: _npt.NDArray[_np.int64],
+        destination: _npt.NDArray[_np.int64],
+        length_m: _npt.NDArray[_np.float64],
+        origin_speed_mps: _npt.NDArray[_np.float64],
+        origin_length_m: _npt.NDArray[_np.float64],
+        codes: _npt.NDArray[_np.int8],
+        time_left_s: _npt.NDArray[_np.float64],
+        to_green_1_s: _npt.NDArray[_np.float64],
+        to_green_2_s: _npt.NDArray[_np.float64],
+        green_share: _npt.NDArray[_np.float64],
+        cycle_s: float,
+        resolution_s: float,
+        grid_size: int,
+        penetration: float,
+    ) -> None: ...
+    def select(self, ids: list[str] | tuple[str, ...], lanes: list[str]) -> list[str]: ...
+    def observe(
+        self, speed_mps: list[float], position_m: list[float], signals: list[int], cycle_position_s: float
+    ) -> tuple[
+        list[str],
+        _npt.NDArray[_np.int64],
+        _npt.NDArray[_np.float64],
+        _npt.NDArray[_np.int64],
+        list[str],
+        _npt.NDArray[_np.float32],
+    ]: ...
+    def commands(
+        self, accelerations: _npt.NDArray[_np.float64], low: float, high: float, step_s: float
+    ) -> tuple[list[str], list[float], list[str], list[tuple[str, int, float]]]: ...

@@ -6,7 +6,10 @@ A scenario is an intersection × dynamic factors (adoption level ``penetration``
 temperature and humidity, ``powertrain``). Scenarios sharing their dynamic factors share a
 *simulation key*: SUMO runs once per key (and controller and seed), emission-only factors are
 re-scored. The Rust core enumerates rows chunk by chunk; this module turns the numpy buffers into
-Polars frames (no Python loop per row) and streams them to Parquet.
+Polars frames (no Python loop per row). Parquet output is written by the Rust core directly
+(``ecorust_scenario::parquet``: every column dictionary- or delta-encoded from its level ids, one
+row group per chunk, zstd level :data:`PARQUET_ZSTD_LEVEL`), with the frame's Arrow schema in the
+footer so that Polars reads the ``Enum`` dtypes back.
 
 Scenario table columns (one row per scenario)
     ``scenario_id`` (UInt64, dense), ``block`` (Enum: preset part), ``simulation_key`` (UInt32),
@@ -23,6 +26,7 @@ Simulation-key table columns (one row per key)
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import os
@@ -49,6 +53,7 @@ __all__ = [
     "ADOPTION_LEVELS",
     "CHUNK_ROWS",
     "HOUR_SHARES",
+    "PARQUET_ZSTD_LEVEL",
     "POWERTRAIN_MIX",
     "PRESETS",
     "SEASONS",
@@ -82,6 +87,8 @@ POWERTRAIN_MIX: dict[str, tuple[float, float]] = {"ice": (0.0, 0.0), "hybrid": (
 #: Default rows per chunk: small enough that the allocator reuses the chunk buffers instead of
 #: mapping fresh pages for each (measured: 131,072 rows cost about 35 % less CPU than 1M rows).
 CHUNK_ROWS = 131_072
+#: zstd level of the Parquet pages written by :func:`enumerate_scenarios` (both files).
+PARQUET_ZSTD_LEVEL = 1
 #: The baseline controller (a policy at penetration 0 is the same as this).
 BASELINE_CONTROLLER = "human"
 
@@ -598,6 +605,106 @@ class ScenarioTree:
 
         return register_io_source(source, schema=schema)
 
+    def _parquet_columns(self) -> list[tuple[str, str, int, str, object]] | None:
+        """Column spec of the Rust Parquet writer, in frame order (``None`` if it cannot
+        write the intersection ids' dtype)."""
+        ids = self.intersection_ids
+        if ids.null_count() or ids.dtype not in (pl.Int64, pl.String):
+            return None
+        dim = {name: 1 + position for position, name in enumerate(self.factors)}
+        derived = {name: position for position, name in enumerate(self._derived_names)}
+
+        def level(name: str) -> tuple[str, str, int, str, object]:
+            return (name, "level", dim[name], "utf8", [str(value) for value in self.level_values[name]])
+
+        columns = [
+            ("scenario_id", "scenario_id", 0, "", None),
+            ("block", "block", 0, "utf8", [block.name for block in self.blocks]),
+            ("simulation_key", "key", 0, "", None),
+            ("intersection_id", "level", 0, "int64" if ids.dtype == pl.Int64 else "utf8", ids.to_list()),
+            ("penetration", "derived", derived["penetration"], "", None),
+            level("hour"),
+        ]
+        if self._controller:
+            columns.append(level("controller"))
+        columns += [level("season"), level("weather"), level("powertrain")]
+        for name in ("inflow_per_lane_vph", "temperature_c", "humidity_pct", "electric_share", "hybrid_share"):
+            columns.append((name, "derived", derived[name], "", None))
+        return columns
+
+    def write_parquet(
+        self,
+        path: str | os.PathLike[str],
+        chunk_rows: int = CHUNK_ROWS,
+        *,
+        collect: bool = False,
+        on_chunk: Callable[[int, pl.DataFrame | None], None] | None = None,
+        threads: int = 0,
+    ) -> tuple[list[pl.DataFrame], pl.DataFrame]:
+        """Stream the scenario table to a Parquet file (one row group per chunk, bounded memory).
+
+        The Rust core encodes every column from its level ids (dictionary pages of the level
+        values or derived values a row group uses, RLE/bit-packed indices; ``DELTA_BINARY_PACKED``
+        for ``scenario_id`` and ``simulation_key``), zstd level :data:`PARQUET_ZSTD_LEVEL`, with
+        column statistics and the frame's Arrow schema (Polars reads the same dtypes back).
+
+        Parameters
+        ----------
+        path
+            File to write.
+        chunk_rows
+            Rows per chunk (and per row group).
+        collect
+            Also return the chunks as frames.
+        on_chunk
+            Called with each chunk's row count and its frame (``None`` unless ``collect``).
+        threads
+            Threads encoding the columns of a row group (0: up to 2, as the machine allows).
+
+        Returns
+        -------
+        tuple[list[pl.DataFrame], pl.DataFrame]
+            The chunk frames (empty unless ``collect``) and the key table.
+        """
+        if not isinstance(chunk_rows, int) or chunk_rows < 1:
+            raise ConfigError(f"`chunk_rows` must be a positive integer, got {chunk_rows!r}")
+        if not isinstance(threads, int) or threads < 0:
+            raise ConfigError(f"`threads` must be a non-negative integer, got {threads!r}")
+        columns = self._parquet_columns()
+        frames: list[pl.DataFrame] = []
+        if columns is None:
+            # Intersection ids of another dtype: Polars' streaming sink.
+            holder: dict[str, Callable[[], pl.DataFrame]] = {}
+
+            def chunk_seen(frame: pl.DataFrame, keys: Callable[[], pl.DataFrame]) -> None:
+                holder["keys"] = keys
+                if collect:
+                    frames.append(frame)
+                if on_chunk is not None:
+                    on_chunk(frame.height, frame if collect else None)
+
+            self.scan(chunk_rows, on_chunk=chunk_seen).sink_parquet(
+                path, compression="zstd", compression_level=PARQUET_ZSTD_LEVEL)
+            keys = holder["keys"]() if "keys" in holder else self._keys_frame(_core.ScenarioEnumerator(*self._spec).keys())
+            return frames, keys
+        template = io.BytesIO()
+        empty = self._empty()
+        empty.write_parquet(template)
+        template.seek(0)
+        metadata = sorted(pl.read_parquet_metadata(template).items())
+        enumerator = _core.ScenarioEnumerator(*self._spec)
+        writer = _core.ScenarioParquetWriter(enumerator, os.fspath(path), columns, metadata, PARQUET_ZSTD_LEVEL,
+                                             threads)
+        while (step := enumerator.write_chunk(writer, chunk_rows, collect)) is not None:
+            rows, chunk = step
+            frame = self._chunk_frame(chunk) if chunk is not None else None
+            if frame is not None:
+                frames.append(frame)
+            if on_chunk is not None:
+                on_chunk(rows, frame)
+        writer.finish()
+        return frames, self._keys_frame(enumerator.keys())
+
     def _empty(self) -> pl.DataFrame:
         empty = {"scenario_id": np.zeros(0, np.uint64), "block": np.zeros(0, np.uint32), "key": np.zeros(0, np.uint32),
                  "levels": [np.zeros(0, np.uint32)] * (1 + len(self.factors)),
@@ -682,8 +789,10 @@ def enumerate_scenarios(
     intersections
         Enumerate only these intersection ids (default: all).
     output
-        Folder to write ``scenarios.parquet`` and ``simulation_keys.parquet`` (streamed chunk by
-        chunk, each file written to a temporary name and renamed when complete).
+        Folder to write ``scenarios.parquet`` (streamed chunk by chunk by the Rust Parquet
+        writer, see :meth:`ScenarioTree.write_parquet`) and ``simulation_keys.parquet``; both
+        zstd level :data:`PARQUET_ZSTD_LEVEL`, each written to a temporary name and renamed when
+        complete.
     chunk_rows
         Rows per chunk produced by the Rust enumerator (bounds the memory: about 100 bytes per row
         in flight; default :data:`CHUNK_ROWS`).
@@ -726,9 +835,9 @@ def enumerate_scenarios(
         raise ConfigError(f"`chunk_rows` must be a positive integer, got {chunk_rows!r}")
     done = 0
 
-    def report(frame: pl.DataFrame) -> None:
+    def report(rows: int) -> None:
         nonlocal done
-        done += frame.height
+        done += rows
         if progress is not None:
             progress(done, total)
 
@@ -739,27 +848,18 @@ def enumerate_scenarios(
         folder.mkdir(parents=True, exist_ok=True)
         scenarios_path, keys_path = folder / "scenarios.parquet", folder / "simulation_keys.parquet"
         partial = folder / "scenarios.parquet.partial"
-        holder: dict[str, Callable[[], pl.DataFrame]] = {}
-
-        def on_chunk(frame: pl.DataFrame, keys: Callable[[], pl.DataFrame]) -> None:
-            holder["keys"] = keys
-            report(frame)
-            if keep:
-                frames.append(frame)
-
-        # Polars' streaming sink writes one file while the Rust enumerator feeds it chunk by chunk.
-        tree.scan(chunk_rows, on_chunk=on_chunk).sink_parquet(partial, compression="zstd", compression_level=1)
+        # The Rust core enumerates and writes chunk by chunk (GIL released, bounded memory).
+        frames, keys = tree.write_parquet(partial, chunk_rows, collect=keep, on_chunk=lambda rows, _: report(rows))
         os.replace(partial, scenarios_path)
-        keys_of = holder.get("keys")
     else:
         keys_of = None
         for frame, keys_of in tree.stream(chunk_rows):
             frames.append(frame)
-            report(frame)
-    keys = keys_of() if keys_of is not None else tree._keys_frame(_core.ScenarioEnumerator(*tree._spec).keys())
+            report(frame.height)
+        keys = keys_of() if keys_of is not None else tree._keys_frame(_core.ScenarioEnumerator(*tree._spec).keys())
     if keys_path is not None:
         temporary = keys_path.with_suffix(".parquet.partial")
-        keys.write_parquet(temporary)
+        keys.write_parquet(temporary, compression="zstd", compression_level=PARQUET_ZSTD_LEVEL)
         os.replace(temporary, keys_path)
     scenarios = (pl.concat(frames, rechunk=False) if frames else tree._empty()) if keep else None
     return ScenarioSet(

@@ -7,6 +7,8 @@
 //!   inputs and evaluating exactly;
 //! - [`score`]: scoring of columnar trajectory samples under K emission conditions at once,
 //!   per row or summed per group, parallel over row chunks with rayon;
+//! - [`vehicles`]: vehicle (class, fuel, model year) → model index, read from Arrow buffers;
+//! - [`segments`]: chunked (Arrow) columns read in place, as consecutive segments;
 //! - [`pool`]: fork-safe thread pools.
 
 pub mod error;
@@ -14,9 +16,12 @@ pub mod lut;
 pub mod mlp;
 pub mod pool;
 pub mod score;
+pub mod segments;
 pub mod suite;
+pub mod vehicles;
 
 pub use error::EmissionError;
 pub use mlp::{Activation, Layer, Mlp};
 pub use score::{snap, Batch, Mode, Options};
 pub use suite::{Feature, InputSource, Layout, Suite};
+pub use vehicles::{ModelTable, Text, Unresolved};

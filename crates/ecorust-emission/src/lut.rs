@@ -23,6 +23,8 @@ pub(crate) const PAGE_ROWS: usize = 8;
 pub(crate) const AXIS0_MAX: f64 = 50.0;
 /// The grid covers accelerations within ± this (m/s²); others are evaluated directly.
 pub(crate) const AXIS1_MAX: f64 = 10.0;
+/// The cell number [`Grid::cells`] gives a row outside the grid.
+pub(crate) const OFF_GRID: u32 = u32::MAX;
 /// Above this many cached values (4 bytes each) the cache is emptied before the next call.
 pub(crate) const MAX_CACHED_VALUES: usize = 64 << 20;
 
@@ -58,6 +60,77 @@ impl Grid {
             Some((((index1 + self.half_rows) << self.stride_shift) + index0) as u32)
         } else {
             None
+        }
+    }
+
+    /// Cell numbers of rows with speeds `speed` and accelerations `accel` (bins `bin0`,
+    /// `bin1`) into `cells`; [`OFF_GRID`] for a row outside the grid.
+    ///
+    /// Equal to `cell(snap(speed, bin0).0, snap(accel, bin1).0)` row by row (tested), written
+    /// without branches or integer conversions of unbounded values so that it vectorises:
+    /// the rounding is the same half-to-even shift trick, valid for `|value / bin| < 2^51`
+    /// (larger values are off the grid anyway).
+    pub(crate) fn cells(
+        &self,
+        speed: &[f64],
+        accel: &[f64],
+        bin0: f64,
+        bin1: f64,
+        cells: &mut Vec<u32>,
+    ) {
+        cells.clear();
+        cells.resize(speed.len().min(accel.len()), OFF_GRID);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: `cells_avx2` needs exactly the AVX2 feature detected here.
+                #[allow(unsafe_code)]
+                unsafe {
+                    self.cells_avx2(speed, accel, bin0, bin1, cells)
+                };
+                return;
+            }
+        }
+        self.cells_portable(speed, accel, bin0, bin1, cells);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn cells_avx2(&self, speed: &[f64], accel: &[f64], bin0: f64, bin1: f64, cells: &mut [u32]) {
+        self.cells_portable(speed, accel, bin0, bin1, cells);
+    }
+
+    #[inline(always)]
+    fn cells_portable(
+        &self,
+        speed: &[f64],
+        accel: &[f64],
+        bin0: f64,
+        bin1: f64,
+        cells: &mut [u32],
+    ) {
+        // `value + SHIFT` rounds `value` half-to-even to an integer `r` (|value| < LIMIT), and
+        // its bits are then SHIFT's bits plus `r` (one binade, unit spacing).
+        const SHIFT: f64 = 6_755_399_441_055_744.0;
+        const LIMIT: f64 = 2_251_799_813_685_248.0;
+        let shift_bits = SHIFT.to_bits() as i64;
+        let columns = self.columns as u64;
+        let rows = self.rows as u64;
+        let half = self.half_rows;
+        let stride_shift = self.stride_shift;
+        for ((&speed, &accel), cell) in speed.iter().zip(accel).zip(cells.iter_mut()) {
+            let quotient0 = speed / bin0;
+            let quotient1 = accel / bin1;
+            let index0 = ((quotient0 + SHIFT).to_bits() as i64).wrapping_sub(shift_bits);
+            let row = ((quotient1 + SHIFT).to_bits() as i64)
+                .wrapping_sub(shift_bits)
+                .wrapping_add(half);
+            let inside = (quotient0.abs() < LIMIT)
+                & (quotient1.abs() < LIMIT)
+                & ((index0 as u64) < columns)
+                & ((row as u64) < rows);
+            let number = (row << stride_shift).wrapping_add(index0) as u32;
+            *cell = if inside { number } else { OFF_GRID };
         }
     }
 
@@ -103,6 +176,74 @@ impl Table {
             .as_ref()?;
         let value = *page.get((cell & ((1 << self.page_shift) - 1)) as usize)?;
         (!value.is_nan()).then_some(value)
+    }
+
+    /// The cached model output of `cell`, NaN when not computed (or `cell` is [`OFF_GRID`]).
+    #[inline(always)]
+    fn value(&self, cell: u32) -> f32 {
+        match self.pages.get((cell >> self.page_shift) as usize) {
+            Some(Some(page)) => page
+                .get((cell & ((1 << self.page_shift) - 1)) as usize)
+                .copied()
+                .unwrap_or(f32::NAN),
+            _ => f32::NAN,
+        }
+    }
+
+    /// `grams[i] = max(floor, rate of cells[i]) × dt_s` for the rows of one run; a row whose
+    /// cell is not cached (or off the grid) gets NaN. Returns whether every cell was cached.
+    ///
+    /// The hot loop of warm `lut` scoring: branch-free, with the table reads of the rows a
+    /// few steps ahead prefetched (the tables of a large trajectory set exceed the caches).
+    pub(crate) fn gather(&self, cells: &[u32], floor: f32, dt_s: f64, grams: &mut [f64]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: `gather_avx2` needs exactly the AVX2 feature detected here.
+                #[allow(unsafe_code)]
+                return unsafe { self.gather_avx2(cells, floor, dt_s, grams) };
+            }
+        }
+        self.gather_portable(cells, floor, dt_s, grams, |_| ())
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn gather_avx2(&self, cells: &[u32], floor: f32, dt_s: f64, grams: &mut [f64]) -> bool {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        self.gather_portable(cells, floor, dt_s, grams, |address| {
+            _mm_prefetch::<_MM_HINT_T0>(address.cast())
+        })
+    }
+
+    #[inline(always)]
+    fn gather_portable(
+        &self,
+        cells: &[u32],
+        floor: f32,
+        dt_s: f64,
+        grams: &mut [f64],
+        prefetch: impl Fn(*const f32),
+    ) -> bool {
+        const AHEAD: usize = 12;
+        let mask = (1u32 << self.page_shift) - 1;
+        let mut complete = true;
+        for (position, (&cell, grams)) in cells.iter().zip(grams.iter_mut()).enumerate() {
+            if let Some(&ahead) = cells.get(position + AHEAD) {
+                if let Some(Some(page)) = self.pages.get((ahead >> self.page_shift) as usize) {
+                    prefetch(page.as_ptr().wrapping_add((ahead & mask) as usize));
+                }
+            }
+            let value = self.value(cell);
+            let cached = !value.is_nan();
+            complete &= cached;
+            *grams = if cached {
+                f64::from(value.max(floor)) * dt_s
+            } else {
+                f64::NAN
+            };
+        }
+        complete
     }
 
     /// Store the model output of `cell`; returns the number of values allocated.
@@ -173,6 +314,30 @@ mod tests {
         assert!(grid.cell(-1, 0).is_none());
         assert!(grid.cell(501, 0).is_none());
         assert!(grid.cell(0, 101).is_none());
+    }
+
+    #[test]
+    fn vectorised_cells_equal_snapped_cells() {
+        let grid = Grid::new(0.1, 0.1);
+        let mut speeds = vec![
+            0.0, 0.04, 0.05, 0.15, 0.25, 49.95, 50.0, 50.04, 50.05, 51.0, 1e300,
+        ];
+        let mut accels = vec![
+            0.0, -0.05, 0.05, -9.95, -10.0, -10.04, -10.05, 10.05, 3.3, -1e300, 2.0,
+        ];
+        // A dense sweep over and past the grid edges, ties included.
+        for step in 0..20_000 {
+            speeds.push(f64::from(step) * 0.0027);
+            accels.push(f64::from(step) * 0.00113 - 11.3);
+        }
+        let mut cells = Vec::new();
+        grid.cells(&speeds, &accels, 0.1, 0.1, &mut cells);
+        for ((&speed, &accel), &cell) in speeds.iter().zip(&accels).zip(&cells) {
+            let expected = grid
+                .cell(crate::snap(speed, 0.1).0, crate::snap(accel, 0.1).0)
+                .unwrap_or(OFF_GRID);
+            assert_eq!(cell, expected, "speed {speed} accel {accel}");
+        }
     }
 
     #[test]

@@ -9,6 +9,7 @@
 //! bit-identical to direct evaluation of the same inputs (DESIGN §3 "Scoring modes").
 
 use crate::EmissionError;
+use std::sync::Arc;
 
 /// Samples per evaluation tile (one AVX2 register of f32).
 pub const TILE: usize = 8;
@@ -180,10 +181,11 @@ fn transpose(values: &[f32], rows: usize, columns: usize) -> Vec<f32> {
 #[derive(Clone, Debug)]
 pub struct Specialised<'a> {
     mlp: &'a Mlp,
-    /// `[sample input][output]` weights of the first layer.
-    first_weight: Vec<f32>,
+    /// `[sample input][output]` weights of the first layer (shared: specialisations are cached
+    /// across calls, see [`Specialised::parts`]).
+    first_weight: Arc<[f32]>,
     /// First-layer bias plus the condition inputs' contribution.
-    first_bias: Vec<f32>,
+    first_bias: Arc<[f32]>,
     sample_inputs: usize,
 }
 
@@ -212,9 +214,30 @@ impl<'a> Specialised<'a> {
         }
         Self {
             mlp,
+            first_weight: first_weight.into(),
+            first_bias: first_bias.into(),
+            sample_inputs: sample_columns.len(),
+        }
+    }
+
+    /// The folded first layer (weights, bias), to rebuild this specialisation with
+    /// [`Specialised::from_parts`] without folding again.
+    pub(crate) fn parts(&self) -> (Arc<[f32]>, Arc<[f32]>) {
+        (Arc::clone(&self.first_weight), Arc::clone(&self.first_bias))
+    }
+
+    /// A specialisation of `mlp` from the [`Specialised::parts`] of an earlier one of the same
+    /// model, sample columns and constants.
+    pub(crate) fn from_parts(
+        mlp: &'a Mlp,
+        (first_weight, first_bias): (Arc<[f32]>, Arc<[f32]>),
+    ) -> Self {
+        let sample_inputs = first_weight.len() / first_bias.len().max(1);
+        Self {
+            mlp,
             first_weight,
             first_bias,
-            sample_inputs: sample_columns.len(),
+            sample_inputs,
         }
     }
 
@@ -242,6 +265,9 @@ pub struct Scratch {
     front: Vec<Lane>,
     back: Vec<Lane>,
     input: Vec<Lane>,
+    /// One-sample buffers of the AVX2 kernel.
+    front_one: Vec<f32>,
+    back_one: Vec<f32>,
 }
 
 impl Scratch {
@@ -307,7 +333,9 @@ mod kernel {
             let scratch: &mut Scratch = $scratch;
             let layers = model.mlp.layers();
             scratch.ensure(model.mlp.widest(), model.sample_inputs);
-            let Scratch { front, back, input } = scratch;
+            let Scratch {
+                front, back, input, ..
+            } = scratch;
             let mut start = 0;
             while start < count {
                 let width = $crate::mlp::TILE.min(count - start);
@@ -490,6 +518,113 @@ mod kernel {
             }
         }
 
+        /// [`dense`] for one sample, lanes over output units instead of samples: the same
+        /// fused multiply-adds per unit in the same order (and the same remainder partial
+        /// sums), so the bits equal `dense`'s for that sample, at an eighth of the work.
+        #[target_feature(enable = "avx2,fma")]
+        fn dense_one(
+            transposed: &[f32],
+            bias: &[f32],
+            input: &[f32],
+            output: &mut [f32],
+            activation: Activation,
+        ) {
+            const BLOCK: usize = 8;
+            // Up to GROUP blocks of units at once: independent accumulators hide the FMA
+            // latency; each unit still sums its inputs in order.
+            const GROUP: usize = 8;
+            let outputs = bias.len();
+            let mut unit = 0;
+            while unit + BLOCK <= outputs {
+                let blocks = ((outputs - unit) / BLOCK).min(GROUP);
+                let mut lanes = [0.0f32; BLOCK];
+                let mut sums = [_mm256_setzero_ps(); GROUP];
+                for (block, sum) in sums.iter_mut().enumerate().take(blocks) {
+                    let at = unit + block * BLOCK;
+                    lanes.copy_from_slice(&bias[at..at + BLOCK]);
+                    *sum = bytemuck::cast(lanes);
+                }
+                for (&x, row) in input.iter().zip(transposed.chunks_exact(outputs)) {
+                    let x = _mm256_set1_ps(x);
+                    for (block, sum) in sums.iter_mut().enumerate().take(blocks) {
+                        let at = unit + block * BLOCK;
+                        lanes.copy_from_slice(&row[at..at + BLOCK]);
+                        *sum = _mm256_fmadd_ps(bytemuck::cast(lanes), x, *sum);
+                    }
+                }
+                for (block, &sum) in sums.iter().enumerate().take(blocks) {
+                    let at = unit + block * BLOCK;
+                    let values: [f32; BLOCK] = bytemuck::cast(activate8(sum, activation));
+                    output[at..at + BLOCK].copy_from_slice(&values);
+                }
+                unit += blocks * BLOCK;
+            }
+            while unit < outputs {
+                let mut partial = [0.0f32; 4];
+                partial[0] = bias[unit];
+                let mut groups = input.chunks_exact(4);
+                let mut index = 0;
+                for group in groups.by_ref() {
+                    for (sum, &x) in partial.iter_mut().zip(group) {
+                        *sum = transposed[index * outputs + unit].mul_add(x, *sum);
+                        index += 1;
+                    }
+                }
+                for &x in groups.remainder() {
+                    partial[0] = transposed[index * outputs + unit].mul_add(x, partial[0]);
+                    index += 1;
+                }
+                let total = (partial[0] + partial[1]) + (partial[2] + partial[3]);
+                let values: [f32; BLOCK] =
+                    bytemuck::cast(activate8(_mm256_set1_ps(total), activation));
+                output[unit] = values[0];
+                unit += 1;
+            }
+        }
+
+        /// Samples one at a time through [`dense_one`] (batches of one or two rows of a
+        /// model: per-step rewards).
+        #[target_feature(enable = "avx2,fma")]
+        fn evaluate_each(
+            model: &Specialised<'_>,
+            inputs: &[&[f32]],
+            count: usize,
+            output: &mut [f32],
+            scratch: &mut Scratch,
+        ) {
+            let layers = model.mlp.layers();
+            let widest = model.mlp.widest().max(model.sample_inputs);
+            scratch.front_one.resize(widest, 0.0);
+            scratch.back_one.resize(widest, 0.0);
+            let (front, back) = (&mut scratch.front_one, &mut scratch.back_one);
+            for (sample, target) in output.iter_mut().enumerate().take(count) {
+                for (value, column) in back.iter_mut().zip(inputs) {
+                    *value = column[sample];
+                }
+                let first = &layers[0];
+                dense_one(
+                    &model.first_weight,
+                    &model.first_bias,
+                    &back[..model.sample_inputs],
+                    &mut front[..first.output_size],
+                    first.activation,
+                );
+                let mut width = first.output_size;
+                for (layer, transposed) in layers.iter().zip(&model.mlp.transposed).skip(1) {
+                    dense_one(
+                        transposed,
+                        &layer.bias,
+                        &front[..width],
+                        &mut back[..layer.output_size],
+                        layer.activation,
+                    );
+                    std::mem::swap(front, back);
+                    width = layer.output_size;
+                }
+                *target = front[0];
+            }
+        }
+
         #[target_feature(enable = "avx2,fma")]
         pub(in super::super) fn evaluate(
             model: &Specialised<'_>,
@@ -498,6 +633,10 @@ mod kernel {
             output: &mut [f32],
             scratch: &mut Scratch,
         ) {
+            if count <= 2 {
+                evaluate_each(model, inputs, count, output, scratch);
+                return;
+            }
             evaluate_tiles!(dense, model, inputs, count, output, scratch);
         }
     }
@@ -631,6 +770,53 @@ mod tests {
             specialised.evaluate(&single_views, 1, &mut one, &mut scratch);
             assert_eq!(one[0].to_bits(), output[i].to_bits());
         }
+    }
+
+    #[test]
+    fn one_sample_kernel_gives_the_tile_kernel_bits() -> Result<(), EmissionError> {
+        // Wide enough for the 8-unit blocks and a remainder unit in a hidden layer, with a
+        // condition input folded into the first layer, as the suites run.
+        let sizes = [(5, 16), (16, 9), (9, 1)];
+        let mut layers = Vec::new();
+        for (number, &(inputs, outputs)) in sizes.iter().enumerate() {
+            let weight = (0..inputs * outputs)
+                .map(|i| ((i * 37 + number * 11) % 23) as f32 * 0.07 - 0.8)
+                .collect();
+            let bias = (0..outputs).map(|i| (i % 5) as f32 * 0.1 - 0.2).collect();
+            let activation = if number + 1 == sizes.len() {
+                Activation::Identity
+            } else {
+                Activation::Tanh
+            };
+            layers.push(Layer::new(inputs, outputs, weight, bias, activation)?);
+        }
+        let model = Mlp::new(layers)?;
+        let specialised = Specialised::new(&model, &[2, 3, 4], &[(0, 21.0), (1, 55.0)]);
+        let count = 19;
+        let columns: Vec<Vec<f32>> = (0..3)
+            .map(|feature| {
+                (0..count)
+                    .map(|i| ((i * 5 + feature * 7) % 13) as f32 * 0.9 - 4.0)
+                    .collect()
+            })
+            .collect();
+        let views: Vec<&[f32]> = columns.iter().map(Vec::as_slice).collect();
+        let mut tiled = vec![0.0; count];
+        let mut scratch = Scratch::default();
+        specialised.evaluate(&views, count, &mut tiled, &mut scratch);
+        for start in (0..count).step_by(2) {
+            let width = 2.min(count - start);
+            let part: Vec<&[f32]> = columns
+                .iter()
+                .map(|column| &column[start..start + width])
+                .collect();
+            let mut each = [0.0f32; 2];
+            specialised.evaluate(&part, width, &mut each, &mut scratch);
+            for offset in 0..width {
+                assert_eq!(each[offset].to_bits(), tiled[start + offset].to_bits());
+            }
+        }
+        Ok(())
     }
 
     #[test]

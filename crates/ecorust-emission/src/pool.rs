@@ -52,3 +52,32 @@ pub fn pool(threads: Option<usize>) -> Result<Arc<ThreadPool>, EmissionError> {
     table.push((pid, threads, Arc::clone(&pool)));
     Ok(pool)
 }
+
+/// A zeroed buffer of `len` values for a large result, backed by transparent huge pages where
+/// the kernel offers them on request (Linux `madvise` mode): writing a fresh 80 MB output
+/// then takes 40 page faults instead of 20 000 (the faults cost more than the writes).
+pub fn zeroed<T: Copy + Default>(len: usize) -> Vec<T> {
+    let buffer = vec![T::default(); len];
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let bytes = std::mem::size_of_val(buffer.as_slice());
+        let start = buffer.as_ptr() as usize;
+        let first = start.next_multiple_of(HUGE);
+        let end = (start + bytes) / HUGE * HUGE;
+        if bytes >= 8 * HUGE && end > first {
+            // SAFETY: `first..end` lies inside `buffer`'s allocation, which lives on;
+            // MADV_HUGEPAGE only changes how the kernel backs the pages, never their contents
+            // or validity. A failure (no THP) is harmless and ignored.
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::madvise(
+                    buffer.as_ptr().cast::<u8>().wrapping_add(first - start) as *mut libc::c_void,
+                    end - first,
+                    libc::MADV_HUGEPAGE,
+                )
+            };
+        }
+    }
+    buffer
+}

@@ -1,21 +1,27 @@
 //! Parallel scoring of trajectory samples under many emission conditions.
 //!
-//! Rows are cut into chunks processed by rayon workers (a single chunk runs on the calling
-//! thread). Inside a chunk, `exact` mode orders the rows by model (a counting sort) and evaluates
-//! each model on contiguous batches, evaluating a row whose inputs repeat the previous row's only
-//! once; `lut` mode walks the rows in order and reads the lookup-table cache (see
-//! [`crate::lut`]); the cells a chunk needs that are not cached yet are computed in the chunk,
-//! each once, and added to the cache after the call. A row's grams are
+//! Rows come as one batch or as consecutive segments (the Arrow chunks of a frame's columns,
+//! read in place) and are cut into chunks processed by rayon workers (a call of one chunk runs
+//! on the calling thread). Inside a chunk, `exact` mode orders the rows by model (a counting
+//! sort) and evaluates each model on contiguous batches, evaluating a row whose inputs repeat
+//! the previous row's only once (batches of one or two rows take the one-sample kernel: same
+//! bits). `lut` mode makes two passes: a vectorised pass computes every row's grid cell from its
+//! speed and acceleration, then runs of rows with one model and the same non-axis inputs (one
+//! vehicle on one grade) look their tables up once and gather their cells in a branch-free,
+//! prefetching loop (see [`crate::lut`]); the cells a chunk needs that are not cached yet are
+//! computed in the chunk, each once, and added to the cache after the call. A row's grams are
 //! `max(idle floor, model rate) × dt`; a row whose model index is negative is a zero-emission
-//! vehicle (electric: no tailpipe CO2) and gets 0.
+//! vehicle (electric: no tailpipe CO2) and gets 0. Models are specialised to a condition (its
+//! inputs folded into the first layer) on first use in a call, from a cache kept across calls.
 
-use crate::lut::{Grid, LutCache, TableKey, MAX_CACHED_VALUES};
+use crate::lut::{Grid, LutCache, TableKey, MAX_CACHED_VALUES, OFF_GRID};
 use crate::mlp::{Scratch, Specialised};
 use crate::suite::Suite;
 use crate::EmissionError;
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::ops::Range;
+use std::sync::OnceLock;
 
 /// Rows per parallel work item.
 const CHUNK: usize = 16_384;
@@ -90,8 +96,11 @@ struct Plan<'s> {
     suite: &'s Suite,
     conditions: usize,
     dt_s: f64,
-    /// `specialised[model]`: one specialisation per condition, for the models present.
-    specialised: Vec<Vec<Specialised<'s>>>,
+    /// `specialised[model]`: one specialisation per condition, built when a chunk first
+    /// evaluates the model (a warm `lut` call evaluates none).
+    specialised: Vec<OnceLock<Vec<Specialised<'s>>>>,
+    /// The condition values the models see (snapped to the bins in `lut` mode).
+    condition_values: Vec<Vec<f32>>,
     /// `lut` mode: the bin indices of each condition.
     condition_bins: Vec<Vec<i64>>,
     grid: Grid,
@@ -106,6 +115,7 @@ struct Work {
     rates: Vec<f32>,
     scratch: Scratch,
     pending: Vec<u32>,
+    cells: Vec<u32>,
 }
 
 impl Suite {
@@ -118,41 +128,47 @@ impl Suite {
         conditions: &[f64],
         options: Options,
     ) -> Result<Vec<f64>, EmissionError> {
-        let count = self.validate(batch, conditions, options)?;
-        let rows = batch.model_index.len();
+        self.score_segments(std::slice::from_ref(&batch), conditions, options)
+    }
+
+    /// [`Suite::score`] over rows given as consecutive segments (the Arrow chunks of a frame's
+    /// columns, read in place): the same grams as one batch of all segments' rows in order.
+    pub fn score_segments(
+        &self,
+        segments: &[Batch<'_>],
+        conditions: &[f64],
+        options: Options,
+    ) -> Result<Vec<f64>, EmissionError> {
+        let count = self.validate_segments(segments, conditions, options)?;
+        let rows: usize = segments.iter().map(|batch| batch.model_index.len()).sum();
+        let mut output = crate::pool::zeroed::<f64>(rows * count);
+        let items = work_items(segments, &mut output, count);
+        let run = |plan: &Plan<'_>, work: &mut Work, item: Item<'_, '_>| {
+            let (batch, range, values) = item;
+            plan.chunk(batch, range, values, options.mode, work)
+        };
         if rows <= CHUNK {
             // One chunk: run on the calling thread (no pool hand-off: small per-step batches).
-            let plan = self.plan(batch, conditions, count, options)?;
-            let mut output = vec![0.0f64; rows * count];
-            let computed = plan.chunk(
-                batch,
-                0..rows,
-                &mut output,
-                options.mode,
-                &mut Work::default(),
-            )?;
+            let plan = self.plan(conditions, count, options)?;
+            let mut work = Work::default();
+            let mut computed = Vec::new();
+            for item in items {
+                computed.extend(run(&plan, &mut work, item)?);
+            }
             self.store_cells(&plan.grid, computed)?;
             return Ok(output);
         }
         let pool = crate::pool::pool(options.threads)?;
         pool.install(|| {
-            let plan = self.plan(batch, conditions, count, options)?;
-            let mut output = vec![0.0f64; rows * count];
-            if output.is_empty() {
-                return Ok(output);
-            }
-            let computed: Vec<Vec<NewCell>> = output
-                .par_chunks_mut(CHUNK * count)
-                .enumerate()
-                .map_init(Work::default, |work, (chunk, values)| {
-                    let start = chunk * CHUNK;
-                    let range = start..(start + CHUNK).min(rows);
-                    plan.chunk(batch, range, values, options.mode, work)
-                })
+            let plan = self.plan(conditions, count, options)?;
+            let computed: Vec<Vec<NewCell>> = items
+                .into_par_iter()
+                .map_init(Work::default, |work, item| run(&plan, work, item))
                 .collect::<Result<_, EmissionError>>()?;
             self.store_cells(&plan.grid, computed.into_iter().flatten().collect())?;
-            Ok(output)
-        })
+            Ok::<(), EmissionError>(())
+        })?;
+        Ok(output)
     }
 
     /// Score and sum per group: `groups[row]` in `0..group_count`; grams row-major
@@ -165,8 +181,27 @@ impl Suite {
         groups: &[i64],
         group_count: usize,
     ) -> Result<Vec<f64>, EmissionError> {
-        let count = self.validate(batch, conditions, options)?;
-        let rows = batch.model_index.len();
+        self.score_grouped_segments(
+            std::slice::from_ref(&batch),
+            conditions,
+            options,
+            groups,
+            group_count,
+        )
+    }
+
+    /// [`Suite::score_grouped`] over rows given as consecutive segments; `groups` covers all
+    /// rows in order.
+    pub fn score_grouped_segments(
+        &self,
+        segments: &[Batch<'_>],
+        conditions: &[f64],
+        options: Options,
+        groups: &[i64],
+        group_count: usize,
+    ) -> Result<Vec<f64>, EmissionError> {
+        let count = self.validate_segments(segments, conditions, options)?;
+        let rows: usize = segments.iter().map(|batch| batch.model_index.len()).sum();
         if groups.len() != rows {
             return Err(EmissionError::Data(format!(
                 "group column has `{}` rows, the trajectories `{rows}`",
@@ -182,18 +217,26 @@ impl Suite {
                 groups[row]
             )));
         }
+        // Work items: (segment, rows of the segment, first row overall).
+        let mut items = Vec::new();
+        let mut first = 0;
+        for batch in segments {
+            let length = batch.model_index.len();
+            for start in (0..length).step_by(CHUNK) {
+                items.push((*batch, start..(start + CHUNK).min(length), first + start));
+            }
+            first += length;
+        }
         let grouped_chunk = |plan: &Plan<'_>,
                              work: &mut Work,
-                             chunk: usize|
+                             (batch, range, first): (Batch<'_>, Range<usize>, usize)|
          -> Result<(GroupSums, Vec<NewCell>), EmissionError> {
-            let start = chunk * CHUNK;
-            let range = start..(start + CHUNK).min(rows);
             let mut values = vec![0.0f64; range.len() * count];
             let computed = plan.chunk(batch, range.clone(), &mut values, options.mode, work)?;
             // Consecutive rows of one group (the usual layout) fold into one partial.
             let mut partial: GroupSums = Vec::new();
-            for (offset, row) in range.enumerate() {
-                let group = groups[row] as usize;
+            for (offset, &group) in groups[first..first + range.len()].iter().enumerate() {
+                let group = group as usize;
                 let row_values = &values[offset * count..(offset + 1) * count];
                 match partial.last_mut() {
                     Some((last, sums)) if *last == group => {
@@ -225,26 +268,52 @@ impl Suite {
             Ok(totals)
         };
         if rows <= CHUNK {
-            let plan = self.plan(batch, conditions, count, options)?;
-            let partials = if rows == 0 {
-                Vec::new()
-            } else {
-                vec![grouped_chunk(&plan, &mut Work::default(), 0)?]
-            };
+            let plan = self.plan(conditions, count, options)?;
+            let mut work = Work::default();
+            let partials = items
+                .into_iter()
+                .map(|item| grouped_chunk(&plan, &mut work, item))
+                .collect::<Result<_, EmissionError>>()?;
             return merge(&plan, partials);
         }
         let pool = crate::pool::pool(options.threads)?;
         pool.install(|| {
-            let plan = self.plan(batch, conditions, count, options)?;
-            let chunks = rows.div_ceil(CHUNK);
-            let partials: Vec<(GroupSums, Vec<NewCell>)> = (0..chunks)
+            let plan = self.plan(conditions, count, options)?;
+            let partials: Vec<(GroupSums, Vec<NewCell>)> = items
                 .into_par_iter()
-                .map_init(Work::default, |work, chunk| {
-                    grouped_chunk(&plan, work, chunk)
-                })
+                .map_init(Work::default, |work, item| grouped_chunk(&plan, work, item))
                 .collect::<Result<_, EmissionError>>()?;
             merge(&plan, partials)
         })
+    }
+
+    /// [`Suite::validate`] of every segment (rows numbered across segments); the number of
+    /// conditions.
+    fn validate_segments(
+        &self,
+        segments: &[Batch<'_>],
+        conditions: &[f64],
+        options: Options,
+    ) -> Result<usize, EmissionError> {
+        let mut first = 0;
+        let mut count = None;
+        for batch in segments {
+            count = Some(self.validate(*batch, conditions, options, first)?);
+            first += batch.model_index.len();
+        }
+        match count {
+            Some(count) => Ok(count),
+            // No segment: check the options and conditions on an empty batch.
+            None => self.validate(
+                Batch {
+                    columns: &vec![&[][..]; self.layout.sample_features.len()],
+                    model_index: &[],
+                },
+                conditions,
+                options,
+                0,
+            ),
+        }
     }
 
     /// Check shapes and values; returns the number of conditions.
@@ -253,6 +322,7 @@ impl Suite {
         batch: Batch<'_>,
         conditions: &[f64],
         options: Options,
+        first: usize,
     ) -> Result<usize, EmissionError> {
         let layout = &self.layout;
         if !(options.dt_s.is_finite() && options.dt_s > 0.0) {
@@ -303,14 +373,16 @@ impl Suite {
         let checks = || {
             if let Some(row) = first_row(batch.model_index, |&model| model >= models) {
                 return Err(EmissionError::Data(format!(
-                    "model index `{}` at row {row} is not a model of this suite (`0..{models}`, or negative for zero-emission)",
-                    batch.model_index[row]
+                    "model index `{}` at row {} is not a model of this suite (`0..{models}`, or negative for zero-emission)",
+                    batch.model_index[row],
+                    first + row
                 )));
             }
             for (feature, column) in layout.sample_features.iter().zip(batch.columns) {
                 let nonnegative = feature.nonnegative;
+                // `|`, not `||`: no branch per value.
                 let bad = first_row(column, |&value| {
-                    !value.is_finite() || (nonnegative && value < 0.0)
+                    !value.is_finite() | (nonnegative & (value < 0.0))
                 });
                 if let Some(row) = bad {
                     let allowed = if nonnegative {
@@ -319,8 +391,10 @@ impl Suite {
                         "finite"
                     };
                     return Err(EmissionError::Data(format!(
-                        "column `{}` is `{}` at row {row}; values must be {allowed}",
-                        feature.name, column[row]
+                        "column `{}` is `{}` at row {}; values must be {allowed}",
+                        feature.name,
+                        column[row],
+                        first + row
                     )));
                 }
             }
@@ -336,19 +410,12 @@ impl Suite {
 
     fn plan<'s>(
         &'s self,
-        batch: Batch<'_>,
         conditions: &[f64],
         count: usize,
         options: Options,
     ) -> Result<Plan<'s>, EmissionError> {
         let layout = &self.layout;
         let width = layout.condition_features.len();
-        let mut present = vec![false; self.models.len()];
-        for &model in batch.model_index {
-            if model >= 0 {
-                present[model as usize] = true;
-            }
-        }
         // The condition values each model sees: as given, or snapped to the bins in `lut` mode.
         let mut condition_bins = Vec::with_capacity(count);
         let mut condition_values = Vec::with_capacity(count);
@@ -371,32 +438,14 @@ impl Suite {
             condition_bins.push(bins);
             condition_values.push(values);
         }
-        let specialised = self
-            .models
-            .iter()
-            .zip(&present)
-            .map(|(model, &present)| {
-                if !present {
-                    return Vec::new();
-                }
-                condition_values
-                    .iter()
-                    .map(|values| {
-                        Specialised::new(
-                            model,
-                            &self.sample_columns,
-                            &layout.condition_constants(values),
-                        )
-                    })
-                    .collect()
-            })
-            .collect();
+        let specialised = (0..self.models.len()).map(|_| OnceLock::new()).collect();
         let grid = Grid::new(layout.sample_features[0].bin, layout.sample_features[1].bin);
         let plan = Plan {
             suite: self,
             conditions: count,
             dt_s: options.dt_s,
             specialised,
+            condition_values,
             condition_bins,
             grid,
         };
@@ -407,20 +456,54 @@ impl Suite {
     }
 }
 
+/// One work item of a scoring call: a segment, a range of its rows and their output.
+type Item<'b, 'o> = (Batch<'b>, Range<usize>, &'o mut [f64]);
+
+/// Cut the segments into chunks of at most [`CHUNK`] rows, each with its part of `output`.
+fn work_items<'b, 'o>(
+    segments: &[Batch<'b>],
+    output: &'o mut [f64],
+    count: usize,
+) -> Vec<Item<'b, 'o>> {
+    let mut items = Vec::new();
+    let mut rest = output;
+    for batch in segments {
+        let length = batch.model_index.len();
+        for start in (0..length).step_by(CHUNK) {
+            let range = start..(start + CHUNK).min(length);
+            let (values, tail) = std::mem::take(&mut rest).split_at_mut(range.len() * count);
+            items.push((*batch, range, values));
+            rest = tail;
+        }
+    }
+    items
+}
+
 /// First row where `bad` holds, scanning chunks in parallel (in the current pool) when there
 /// is more than one.
 fn first_row<T: Sync>(values: &[T], bad: impl Fn(&T) -> bool + Sync) -> Option<usize> {
+    // Blocks are tested without early exit (a loop that vectorises); only a block that holds
+    // a bad value is searched for its first one.
+    const BLOCK: usize = 1024;
+    let scan = |part: &[T]| {
+        part.chunks(BLOCK).enumerate().find_map(|(block, items)| {
+            if items.iter().fold(false, |any, item| any | bad(item)) {
+                items
+                    .iter()
+                    .position(&bad)
+                    .map(|offset| block * BLOCK + offset)
+            } else {
+                None
+            }
+        })
+    };
     if values.len() <= CHUNK {
-        return values.iter().position(bad);
+        return scan(values);
     }
     values
         .par_chunks(CHUNK)
         .enumerate()
-        .find_map_first(|(chunk, part)| {
-            part.iter()
-                .position(&bad)
-                .map(|offset| chunk * CHUNK + offset)
-        })
+        .find_map_first(|(chunk, part)| scan(part).map(|offset| chunk * CHUNK + offset))
 }
 
 fn feature_names(features: &[crate::suite::Feature]) -> String {
@@ -447,6 +530,16 @@ impl Plan<'_> {
             }
             Mode::Lut => self.lut_chunk(batch, range, values, work),
         }
+    }
+
+    /// The specialisations of `model`, one per condition (built on first use).
+    fn specialised(&self, model: usize) -> &[Specialised<'_>] {
+        self.specialised[model].get_or_init(|| {
+            self.condition_values
+                .iter()
+                .map(|values| self.suite.specialise(model, values))
+                .collect()
+        })
     }
 
     /// Grams of one rate.
@@ -514,7 +607,7 @@ impl Plan<'_> {
     ) {
         let count = work.inputs[0].len();
         let views: Vec<&[f32]> = work.inputs.iter().map(|column| &column[..count]).collect();
-        for (condition, specialised) in self.specialised[model].iter().enumerate() {
+        for (condition, specialised) in self.specialised(model).iter().enumerate() {
             specialised.evaluate(&views, count, &mut work.rates, &mut work.scratch);
             for (&offset, &slot) in rows.iter().zip(slots) {
                 values[offset as usize * self.conditions + condition] =
@@ -615,60 +708,86 @@ impl Plan<'_> {
     ) -> Result<Vec<NewCell>, EmissionError> {
         let cache = self.suite.lut.read().map_err(|_| poisoned())?;
         let start = range.start;
-        let used = self.suite.layout.sample_features.len() - 1;
+        let features = &self.suite.layout.sample_features;
+        // Pass 1 (vectorised): the grid cell of every row.
+        let mut cells = std::mem::take(&mut work.cells);
+        self.grid.cells(
+            &batch.columns[0][range.clone()],
+            &batch.columns[1][range.clone()],
+            features[0].bin,
+            features[1].bin,
+            &mut cells,
+        );
+        let models = &batch.model_index[range.clone()];
+        let others = &batch.columns[2..];
         let mut pending = std::mem::take(&mut work.pending);
         pending.clear();
         let mut off_grid: Vec<u32> = Vec::new();
-        let mut memo: Option<(TableKey, Vec<Option<&crate::lut::Table>>)> = None;
-        // The last served cell of the current table key and where its grams were written.
-        let mut last_cell: Option<(u32, usize)> = None;
-        for row in range {
-            let offset = row - start;
-            let model = batch.model_index[row];
+        let mut tables: Vec<Option<&crate::lut::Table>> = Vec::with_capacity(self.conditions);
+        let count = self.conditions;
+        let dt_s = self.dt_s;
+        // Pass 2: runs of rows with one model and the same non-axis inputs (bit for bit) share
+        // their tables (one vehicle on one road grade: the usual layout), found once per run.
+        let rows = models.len();
+        let mut begin = 0;
+        while begin < rows {
+            let model = models[begin];
+            let row = start + begin;
+            let mut end = begin + 1;
+            while end < rows
+                && models[end] == model
+                && others
+                    .iter()
+                    .all(|column| column[start + end].to_bits() == column[row].to_bits())
+            {
+                end += 1;
+            }
+            let run = begin..end;
+            begin = end;
             if model < 0 {
                 continue;
             }
-            let (key, cell) = self.lut_key(batch, row, model);
-            let Some(cell) = cell else {
-                // Off the grid (very fast, or hard acceleration): evaluated directly below.
-                off_grid.push(offset as u32);
-                continue;
-            };
-            let same = matches!(&memo, Some((last, _)) if last.iter().zip(&key).take(used).all(|(a, b)| a == b));
-            if !same {
-                let tables = (0..self.conditions)
-                    .map(|condition| cache.table(&self.with_condition(key, condition)))
-                    .collect();
-                memo = Some((key, tables));
-                last_cell = None;
-            }
-            let target = offset * self.conditions..(offset + 1) * self.conditions;
-            if let Some(previous) = last_cell
-                .filter(|&(previous, _)| previous == cell)
-                .map(|(_, previous)| previous)
-            {
-                // The same cell as the previous row (idling, steady cruise): copy its grams.
-                values.copy_within(previous..previous + self.conditions, target.start);
-                continue;
-            }
-            if let Some((_, tables)) = &memo {
-                let mut complete = true;
-                for (condition, table) in tables.iter().enumerate() {
-                    match table.and_then(|table| table.get(cell)) {
-                        Some(rate) => {
-                            values[target.start + condition] = self.grams(model as usize, rate)
+            let (key, _) = self.lut_key(batch, row, model);
+            tables.clear();
+            tables.extend(
+                (0..count).map(|condition| cache.table(&self.with_condition(key, condition))),
+            );
+            let floor = self.suite.floors[model as usize];
+            if let [Some(table)] = tables.as_slice() {
+                // One condition (the common case): a tight gather loop; rows it could not
+                // serve (NaN) are computed or evaluated below.
+                if !table.gather(&cells[run.clone()], floor, dt_s, &mut values[run.clone()]) {
+                    for offset in run {
+                        if values[offset].is_nan() {
+                            if cells[offset] == OFF_GRID {
+                                off_grid.push(offset as u32);
+                            } else {
+                                pending.push(offset as u32);
+                            }
                         }
+                    }
+                }
+                continue;
+            }
+            for (offset, &cell) in run.clone().zip(&cells[run]) {
+                if cell == OFF_GRID {
+                    off_grid.push(offset as u32);
+                    continue;
+                }
+                let target = &mut values[offset * count..(offset + 1) * count];
+                let mut complete = true;
+                for (grams, table) in target.iter_mut().zip(&tables) {
+                    match table.and_then(|table| table.get(cell)) {
+                        Some(rate) => *grams = f64::from(rate.max(floor)) * dt_s,
                         None => complete = false,
                     }
                 }
-                if complete {
-                    last_cell = Some((cell, target.start));
-                } else {
+                if !complete {
                     pending.push(offset as u32);
-                    last_cell = None;
                 }
             }
         }
+        work.cells = cells;
         drop(cache);
         let computed = self.compute_missing(batch, start, &pending, values, work);
         if !off_grid.is_empty() {
@@ -777,7 +896,7 @@ impl Plan<'_> {
             rates.resize(cells.len(), 0.0);
             let views: Vec<&[f32]> = inputs.iter().map(Vec::as_slice).collect();
             // Conditions with equal bins share the table, and their specialisations agree.
-            self.specialised[model][condition].evaluate(
+            self.specialised(model)[condition].evaluate(
                 &views,
                 cells.len(),
                 &mut rates,

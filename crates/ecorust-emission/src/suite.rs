@@ -9,7 +9,8 @@
 use crate::lut::LutCache;
 use crate::mlp::{Mlp, Scratch, Specialised};
 use crate::EmissionError;
-use std::sync::RwLock;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, RwLock};
 
 /// Where a model input comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -126,7 +127,16 @@ pub struct Suite {
     pub(crate) layout: Layout,
     pub(crate) sample_columns: Vec<usize>,
     pub(crate) lut: RwLock<LutCache>,
+    /// Folded first layers by (model, condition values' bits), kept across calls: a per-step
+    /// call scores a few rows of many models under the same condition again and again.
+    pub(crate) folded: Mutex<HashMap<(usize, Vec<u32>), FoldedLayer>>,
 }
+
+/// [`Specialised::parts`]: first-layer weights and bias.
+pub(crate) type FoldedLayer = (Arc<[f32]>, Arc<[f32]>);
+
+/// Most folded first layers kept (beyond, the cache is emptied).
+const MAX_FOLDED: usize = 1 << 14;
 
 impl Suite {
     /// Build a suite. Every model must take `layout.inputs.len()` inputs; `floors[m]` is model
@@ -170,6 +180,7 @@ impl Suite {
             layout,
             sample_columns,
             lut: RwLock::new(LutCache::default()),
+            folded: Mutex::new(HashMap::new()),
         })
     }
 
@@ -220,6 +231,35 @@ impl Suite {
         let mut output = vec![0.0f32; count];
         specialised.evaluate(inputs, count, &mut output, &mut Scratch::default());
         Ok(output)
+    }
+
+    /// Model `model` specialised to the condition values `values` (in the suite's condition
+    /// feature order), folded once and then served from the cache.
+    pub(crate) fn specialise(&self, model: usize, values: &[f32]) -> Specialised<'_> {
+        let key = (
+            model,
+            values
+                .iter()
+                .map(|value| value.to_bits())
+                .collect::<Vec<_>>(),
+        );
+        if let Ok(cache) = self.folded.lock() {
+            if let Some(parts) = cache.get(&key) {
+                return Specialised::from_parts(&self.models[model], parts.clone());
+            }
+        }
+        let specialised = Specialised::new(
+            &self.models[model],
+            &self.sample_columns,
+            &self.layout.condition_constants(values),
+        );
+        if let Ok(mut cache) = self.folded.lock() {
+            if cache.len() >= MAX_FOLDED {
+                cache.clear();
+            }
+            cache.insert(key, specialised.parts());
+        }
+        specialised
     }
 
     /// Number of lookup-table values cached by `lut` mode so far.

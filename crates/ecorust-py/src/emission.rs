@@ -3,7 +3,8 @@
 
 use crate::errors::{detach, CoreError, Kind};
 use ecorust_emission::{
-    Activation, Batch, Feature, InputSource, Layer, Layout, Mlp, Mode, Options, Suite,
+    segments, Activation, Batch, EmissionError, Feature, InputSource, Layer, Layout, Mlp, Mode,
+    ModelTable, Options, Suite, Text, Unresolved,
 };
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -107,7 +108,7 @@ impl EmissionSuite {
     fn score<'py>(
         &self,
         py: Python<'py>,
-        columns: Vec<PyReadonlyArray1<'py, f64>>,
+        columns: Vec<ColumnChunks<'py>>,
         model_index: PyReadonlyArray1<'py, i64>,
         conditions: PyReadonlyArray2<'py, f64>,
         dt_s: f64,
@@ -117,10 +118,13 @@ impl EmissionSuite {
         group_count: usize,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mode = Mode::parse(mode).map_err(CoreError::from)?;
-        let views = columns
+        let chunks = columns
             .iter()
-            .map(|column| column.as_slice())
-            .collect::<Result<Vec<&[f64]>, _>>()
+            .map(|column| match column {
+                ColumnChunks::One(array) => array.as_slice().map(|slice| vec![slice]),
+                ColumnChunks::Chunks(arrays) => slices(arrays),
+            })
+            .collect::<Result<Vec<Vec<&[f64]>>, _>>()
             .map_err(|_| {
                 data_error("sample columns must be contiguous float64 arrays".to_string())
             })?;
@@ -150,15 +154,60 @@ impl EmissionSuite {
             threads,
         };
         let grams = detach(py, || {
-            let batch = Batch {
-                columns: &views,
-                model_index,
-            };
+            // Columns of several Arrow chunks are read in place: the rows are cut into
+            // segments at every chunk boundary of any column (and of nothing when the columns
+            // are contiguous: one segment).
+            let mut lengths: Vec<Vec<usize>> = chunks
+                .iter()
+                .map(|column| column.iter().map(|chunk| chunk.len()).collect())
+                .collect();
+            lengths.push(vec![model_index.len()]);
+            let segments = segments::boundaries(&lengths).map_err(|totals| {
+                let features = &suite.layout().sample_features;
+                let rows = model_index.len();
+                let (name, length) = features
+                    .iter()
+                    .zip(&totals)
+                    .find(|(_, &length)| length != rows)
+                    .map_or(("?", 0), |(feature, &length)| {
+                        (feature.name.as_str(), length)
+                    });
+                EmissionError::Data(format!(
+                    "column `{name}` has `{length}` rows, the vehicle columns `{rows}`"
+                ))
+            })?;
+            let per_column: Vec<Vec<&[f64]>> = chunks
+                .iter()
+                .map(|column| segments::cut(column, &segments))
+                .collect();
+            let columns: Vec<Vec<&[f64]>> = (0..segments.len())
+                .map(|segment| per_column.iter().map(|column| column[segment]).collect())
+                .collect();
+            let mut batches: Vec<Batch<'_>> = segments
+                .iter()
+                .zip(&columns)
+                .map(|(range, columns)| Batch {
+                    columns,
+                    model_index: &model_index[range.clone()],
+                })
+                .collect();
+            let empty: Vec<&[f64]> = vec![&[]; chunks.len()];
+            if batches.is_empty() {
+                // No rows: one empty batch, validated as such.
+                batches.push(Batch {
+                    columns: &empty,
+                    model_index,
+                });
+            }
             match group_ids {
-                Some(group_ids) => {
-                    suite.score_grouped(batch, condition_values, options, group_ids, group_count)
-                }
-                None => suite.score(batch, condition_values, options),
+                Some(group_ids) => suite.score_grouped_segments(
+                    &batches,
+                    condition_values,
+                    options,
+                    group_ids,
+                    group_count,
+                ),
+                None => suite.score_segments(&batches, condition_values, options),
             }
         })?;
         Ok(grams.into_pyarray(py))
@@ -206,8 +255,118 @@ impl EmissionSuite {
     }
 }
 
+/// A sample column: one contiguous array, or its Arrow chunks in order.
+#[derive(FromPyObject)]
+enum ColumnChunks<'py> {
+    One(PyReadonlyArray1<'py, f64>),
+    Chunks(Vec<PyReadonlyArray1<'py, f64>>),
+}
+
+/// One Arrow chunk of a string column as Python passes it: the views (`string_view`) or the
+/// offsets (`string`/`large_string`, widened to int64), and the data buffers.
+type TextChunk<'py> = (
+    Option<PyReadonlyArray1<'py, u8>>,
+    Option<PyReadonlyArray1<'py, i64>>,
+    Vec<PyReadonlyArray1<'py, u8>>,
+);
+
+/// Model indices and the first problem, `(kind, row)`.
+type Resolved<'py> = (Bound<'py, PyArray1<i64>>, Option<(&'static str, usize)>);
+
+/// The (vehicle class, fuel, model year) → model index table of a suite (thin handle; see
+/// `ecorust.emissions.Suite`).
+#[pyclass(frozen, name = "ModelTable", module = "ecorust._core")]
+pub struct PyModelTable {
+    inner: ModelTable,
+}
+
+#[pymethods]
+impl PyModelTable {
+    /// `table[(class × fuels + fuel) × years + year]` → model index, -2 for none; fuels in
+    /// `zero_emission` resolve to -1.
+    #[new]
+    fn new(
+        classes: Vec<i64>,
+        fuels: Vec<String>,
+        zero_emission: Vec<bool>,
+        first_year: i64,
+        years: usize,
+        table: Vec<i64>,
+    ) -> PyResult<Self> {
+        let inner = ModelTable::new(classes, fuels, zero_emission, first_year, years, table)
+            .map_err(CoreError::from)?;
+        Ok(Self { inner })
+    }
+
+    /// Model index of every row, and `None` or `(problem, row)` for the first row that does
+    /// not resolve (`"fuel"`: unknown fuel; `"vehicle"`: no model). Each column is given as
+    /// its Arrow chunks, in order (`fuel` as views or offsets plus data buffers); the GIL is
+    /// released and the rows are resolved in parallel blocks.
+    #[pyo3(signature = (classes, years, fuel, threads=None))]
+    fn resolve<'py>(
+        &self,
+        py: Python<'py>,
+        classes: Vec<PyReadonlyArray1<'py, i64>>,
+        years: Vec<PyReadonlyArray1<'py, i64>>,
+        fuel: Vec<TextChunk<'py>>,
+        threads: Option<usize>,
+    ) -> PyResult<Resolved<'py>> {
+        let contiguous = |name: &str| data_error(format!("`{name}` must be contiguous arrays"));
+        let classes = slices(&classes).map_err(|_| contiguous("vehicle_class"))?;
+        let years = slices(&years).map_err(|_| contiguous("model_year"))?;
+        let mut chunks = Vec::with_capacity(fuel.len());
+        for (views, offsets, buffers) in &fuel {
+            let buffers = slices(buffers).map_err(|_| contiguous("fuel"))?;
+            let views = views.as_ref().map(|views| views.as_slice()).transpose();
+            let offsets = offsets
+                .as_ref()
+                .map(|offsets| offsets.as_slice())
+                .transpose();
+            chunks.push((
+                views.map_err(|_| contiguous("fuel"))?,
+                offsets.map_err(|_| contiguous("fuel"))?,
+                buffers,
+            ));
+        }
+        let table = &self.inner;
+        let (models, problem) = detach(py, || {
+            let texts = chunks
+                .iter()
+                .map(|(views, offsets, buffers)| match (views, offsets) {
+                    (Some(views), _) => Ok(Text::Views { views, buffers }),
+                    (None, Some(offsets)) => Ok(Text::Offsets {
+                        offsets,
+                        data: buffers.first().copied().unwrap_or(&[]),
+                    }),
+                    (None, None) => Err(CoreError::new(
+                        Kind::Data,
+                        "a `fuel` chunk has neither views nor offsets".to_string(),
+                    )),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            table
+                .resolve_chunks(&classes, &texts, &years, threads)
+                .map_err(CoreError::from)
+        })?;
+        let problem = problem.and_then(|problem| match problem {
+            Unresolved::Fuel(row) => Some(("fuel", row)),
+            Unresolved::Vehicle(row) => Some(("vehicle", row)),
+            Unresolved::Lengths => None,
+        });
+        Ok((models.into_pyarray(py), problem))
+    }
+}
+
+/// The slices of contiguous 1-d arrays.
+fn slices<'a, T: numpy::Element>(
+    arrays: &'a [PyReadonlyArray1<'_, T>],
+) -> Result<Vec<&'a [T]>, numpy::AsSliceError> {
+    arrays.iter().map(|array| array.as_slice()).collect()
+}
+
 /// Add this area's functions and classes to `ecorust._core`.
 pub fn register(module: &Bound<'_, PyModule>) -> PyResult<()> {
     module.add_class::<EmissionSuite>()?;
+    module.add_class::<PyModelTable>()?;
     Ok(())
 }

@@ -3,6 +3,7 @@
 
 use pyo3::prelude::*;
 
+mod control;
 mod emission;
 mod errors;
 mod flow;
@@ -13,6 +14,7 @@ mod scenario;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(errors::_raise_for_test, m)?)?;
+    control::register(m)?;
     emission::register(m)?;
     flow::register(m)?;
     scenario::register(m)?;

@@ -2,6 +2,10 @@
 //! training grid. Inputs are plain tuples and numpy arrays; outputs are numpy arrays handed
 //! over without copies (`IntoPyArray`), from which `ecorust.scenarios` builds Polars frames.
 
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+
 use ecorust_scenario as core;
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
@@ -19,6 +23,136 @@ type RuleTuple = (String, Vec<(usize, Vec<u32>)>);
 type BlockPlanTuple = (String, u64, Vec<u64>, u64);
 /// `(name, dimension indices, row-major value table)`.
 type DerivedTuple<'py> = (String, Vec<usize>, PyReadonlyArray1<'py, f64>);
+/// `(name, source, index, dictionary dtype, dictionary values)` of a Parquet column: source is
+/// `scenario_id`, `key`, `block`, `level` (index = dimension) or `derived` (index = derived
+/// column); dtype is `utf8`, `int64`, `float64` or empty (no dictionary).
+type ColumnTuple<'py> = (String, String, usize, String, Bound<'py, PyAny>);
+
+fn dictionary(name: &str, dtype: &str, values: &Bound<'_, PyAny>) -> PyResult<core::Dictionary> {
+    Ok(match dtype {
+        "utf8" => core::Dictionary::Utf8(values.extract()?),
+        "int64" => core::Dictionary::Int64(values.extract()?),
+        "float64" => core::Dictionary::Float64(values.extract()?),
+        other => {
+            return Err(CoreError::new(
+                Kind::Config,
+                format!("column `{name}`: dictionary dtype `{other}` is unknown; allowed: utf8, int64, float64"),
+            )
+            .into())
+        }
+    })
+}
+
+fn output_column(column: ColumnTuple<'_>) -> PyResult<core::OutputColumn> {
+    let (name, source, index, dtype, values) = column;
+    let source = match source.as_str() {
+        "scenario_id" => core::Source::ScenarioId,
+        "key" => core::Source::Key,
+        "block" => core::Source::Block(dictionary(&name, &dtype, &values)?),
+        "level" => core::Source::Level {
+            dimension: index,
+            values: dictionary(&name, &dtype, &values)?,
+        },
+        "derived" => core::Source::Derived(index),
+        other => {
+            return Err(CoreError::new(
+                Kind::Config,
+                format!(
+                    "column `{name}`: source `{other}` is unknown; allowed: scenario_id, key, block, level, derived"
+                ),
+            )
+            .into())
+        }
+    };
+    Ok(core::OutputColumn { name, source })
+}
+
+fn chunk_dict<'py>(py: Python<'py>, chunk: core::Chunk) -> PyResult<Bound<'py, PyDict>> {
+    let result = PyDict::new(py);
+    result.set_item("scenario_id", chunk.scenario_id.into_pyarray(py))?;
+    result.set_item("block", chunk.block.into_pyarray(py))?;
+    result.set_item("key", chunk.key.into_pyarray(py))?;
+    let levels = PyList::empty(py);
+    for column in chunk.levels {
+        levels.append(column.into_pyarray(py))?;
+    }
+    result.set_item("levels", levels)?;
+    let derived = PyList::empty(py);
+    for column in chunk.derived {
+        derived.append(column.into_pyarray(py))?;
+    }
+    result.set_item("derived", derived)?;
+    Ok(result)
+}
+
+/// Writes the chunks of a [`ScenarioEnumerator`] to a Parquet file, one row group per chunk
+/// (see `ecorust_scenario::parquet`).
+#[pyclass(name = "ScenarioParquetWriter", module = "ecorust._core")]
+pub struct ScenarioParquetWriter {
+    inner: Option<core::ParquetWriter<BufWriter<File>>>,
+    path: PathBuf,
+}
+
+#[pymethods]
+impl ScenarioParquetWriter {
+    #[new]
+    #[pyo3(signature = (enumerator, path, columns, metadata, level, threads=0))]
+    fn new(
+        enumerator: PyRef<'_, ScenarioEnumerator>,
+        path: PathBuf,
+        columns: Vec<ColumnTuple<'_>>,
+        metadata: Vec<(String, String)>,
+        level: i32,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let columns = columns
+            .into_iter()
+            .map(output_column)
+            .collect::<PyResult<Vec<_>>>()?;
+        let file = File::create(&path).map_err(|error| {
+            CoreError::new(
+                Kind::Data,
+                format!("cannot create `{}`: {error}", path.display()),
+            )
+        })?;
+        let inner = core::ParquetWriter::new(
+            BufWriter::with_capacity(1 << 20, file),
+            enumerator.inner.spec(),
+            columns,
+            metadata,
+            level,
+            threads,
+        )
+        .map_err(CoreError::from)?;
+        Ok(Self {
+            inner: Some(inner),
+            path,
+        })
+    }
+
+    /// Rows written so far.
+    #[getter]
+    fn rows(&self) -> u64 {
+        self.inner.as_ref().map_or(0, |inner| inner.rows())
+    }
+
+    /// Write the footer and close the file.
+    fn finish(&mut self, py: Python<'_>) -> PyResult<()> {
+        let inner = self.inner.take().ok_or_else(|| {
+            CoreError::new(
+                Kind::Config,
+                format!("`{}` is already finished", self.path.display()),
+            )
+        })?;
+        let path = self.path.display().to_string();
+        detach(py, move || {
+            inner
+                .finish()
+                .map(|_| ())
+                .map_err(|error| CoreError::new(Kind::Data, format!("`{path}`: {error}")))
+        })
+    }
+}
 
 fn slice_of<'a, T: numpy::Element>(
     array: &'a PyReadonlyArray1<'_, T>,
@@ -110,21 +244,48 @@ impl ScenarioEnumerator {
         if chunk.is_empty() {
             return Ok(None);
         }
-        let result = PyDict::new(py);
-        result.set_item("scenario_id", chunk.scenario_id.into_pyarray(py))?;
-        result.set_item("block", chunk.block.into_pyarray(py))?;
-        result.set_item("key", chunk.key.into_pyarray(py))?;
-        let levels = PyList::empty(py);
-        for column in chunk.levels {
-            levels.append(column.into_pyarray(py))?;
+        Ok(Some(chunk_dict(py, chunk)?))
+    }
+
+    /// Enumerate the next chunk and write it to `writer` as one row group. Returns `None`
+    /// when the tree is exhausted, else `(rows, chunk)` where `chunk` is the dict of
+    /// [`ScenarioEnumerator::next_chunk`] if `collect`, else `None`.
+    #[pyo3(signature = (writer, max_rows, collect=false))]
+    fn write_chunk<'py>(
+        mut slf: PyRefMut<'py, Self>,
+        py: Python<'py>,
+        mut writer: PyRefMut<'py, ScenarioParquetWriter>,
+        max_rows: usize,
+        collect: bool,
+    ) -> PyResult<Option<(usize, Option<Bound<'py, PyDict>>)>> {
+        let path = writer.path.display().to_string();
+        let sink = writer
+            .inner
+            .as_mut()
+            .ok_or_else(|| CoreError::new(Kind::Config, format!("`{path}` is already finished")))?;
+        let inner = &mut slf.inner;
+        let chunk = detach(py, || {
+            let chunk = if collect {
+                inner.next_chunk(max_rows)?
+            } else {
+                inner.next_chunk_levels(max_rows)?
+            };
+            sink.write_chunk(&chunk)
+                .map_err(|error| CoreError::new(Kind::Data, format!("`{path}`: {error}")))?;
+            Ok::<_, CoreError>(chunk)
+        })?;
+        if chunk.is_empty() {
+            return Ok(None);
         }
-        result.set_item("levels", levels)?;
-        let derived = PyList::empty(py);
-        for column in chunk.derived {
-            derived.append(column.into_pyarray(py))?;
-        }
-        result.set_item("derived", derived)?;
-        Ok(Some(result))
+        let rows = chunk.len();
+        Ok(Some((
+            rows,
+            if collect {
+                Some(chunk_dict(py, chunk)?)
+            } else {
+                None
+            },
+        )))
     }
 
     /// The keys met so far as a dict of numpy arrays (`dimensions`, `levels`,
@@ -256,6 +417,7 @@ fn scenario_training_grid<'py>(
 /// Add this area's functions and classes to `ecorust._core`.
 pub fn register(module: &Bound<'_, PyModule>) -> PyResult<()> {
     module.add_class::<ScenarioEnumerator>()?;
+    module.add_class::<ScenarioParquetWriter>()?;
     module.add_function(wrap_pyfunction!(scenario_partition_of, module)?)?;
     module.add_function(wrap_pyfunction!(scenario_lane_phase_classes, module)?)?;
     module.add_function(wrap_pyfunction!(scenario_training_grid, module)?)?;

@@ -2,6 +2,8 @@
 //!
 //! - [`tree`]: the generic scenario tree (dimensions, blocks, validity rules, derived values),
 //!   streamed as columnar chunks together with the table of distinct simulation keys.
+//! - [`parquet`]: a Parquet writer for scenario chunks that encodes every column from its
+//!   level ids (dictionary/RLE, delta), without hashing row values.
 //! - [`grid`]: the per-partition training-environment grid and the 28 partitions
 //!   (adoption level × lane/phase class) of the study (DESIGN §4).
 //!
@@ -10,6 +12,7 @@
 
 pub mod error;
 pub mod grid;
+pub mod parquet;
 pub mod tree;
 
 pub use error::ScenarioError;
@@ -17,6 +20,7 @@ pub use grid::{
     adoption_index, lane_phase_class, partition_of, training_grid, Axis, LanePhaseClass,
     LANE_PHASE_CLASSES,
 };
+pub use parquet::{Dictionary, OutputColumn, ParquetWriter, Source};
 pub use tree::{
     Block, BlockPlan, Chunk, Clause, Derived, Dimension, Enumerator, KeyTable, Rule, TreeSpec,
 };

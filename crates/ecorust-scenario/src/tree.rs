@@ -586,6 +586,16 @@ impl Enumerator {
     /// per-row digit computation. Rules, keys and derived values are then evaluated over whole
     /// columns.
     pub fn next_chunk(&mut self, max_rows: usize) -> Result<Chunk, ScenarioError> {
+        self.chunk(max_rows, true)
+    }
+
+    /// Like [`Enumerator::next_chunk`] without the derived values (`derived` holds empty
+    /// columns): for a consumer that looks them up itself, e.g. the Parquet writer.
+    pub fn next_chunk_levels(&mut self, max_rows: usize) -> Result<Chunk, ScenarioError> {
+        self.chunk(max_rows, false)
+    }
+
+    fn chunk(&mut self, max_rows: usize, with_derived: bool) -> Result<Chunk, ScenarioError> {
         if max_rows == 0 {
             return Err(config("`chunk_rows` must be at least 1"));
         }
@@ -612,7 +622,7 @@ impl Enumerator {
             if kept == 0 {
                 continue;
             }
-            self.append_segment(block_index, segment, kept, &mut chunk)?;
+            self.append_segment(block_index, segment, kept, with_derived, &mut chunk)?;
         }
         Ok(chunk)
     }
@@ -624,12 +634,23 @@ impl Enumerator {
         let mut columns = vec![Vec::new(); block.levels.len()];
         for (dimension, levels) in block.levels.iter().enumerate().rev() {
             let size = levels.len() as u64;
-            let mut column = Vec::with_capacity(take);
             let mut digit = ((self.position / repeat) % size) as usize;
             let mut run_left = (repeat - self.position % repeat) as usize;
+            if size == 1 {
+                // A fixed level: one constant run.
+                columns[dimension] = vec![levels[0]; take];
+                continue;
+            }
+            let mut column = Vec::with_capacity(take);
             if repeat == 1 {
-                // The fastest dimension: its levels cycle row by row.
-                column.extend(levels.iter().cycle().skip(digit).take(take));
+                // The fastest varying dimension: its levels cycle row by row; copy whole cycles.
+                let cycles = 256usize.div_ceil(levels.len());
+                let pattern: Vec<u32> = levels.repeat(cycles);
+                while column.len() < take {
+                    let count = (pattern.len() - digit).min(take - column.len());
+                    column.extend_from_slice(&pattern[digit..digit + count]);
+                    digit = 0;
+                }
             }
             while column.len() < take {
                 let run = run_left.min(take - column.len());
@@ -686,21 +707,29 @@ impl Enumerator {
         block_index: usize,
         segment: Vec<Vec<u32>>,
         rows: usize,
+        with_derived: bool,
         chunk: &mut Chunk,
     ) -> Result<(), ScenarioError> {
         chunk.key.reserve(rows);
+        // Key codes column-wise, then one key lookup per run of equal codes.
+        let mut codes = vec![0u64; rows];
+        for &(dimension, stride) in &self.key_strides {
+            for (code, &level) in codes.iter_mut().zip(&segment[dimension]) {
+                *code += u64::from(level) * stride;
+            }
+        }
         let mut last: Option<(u64, u32)> = None;
-        // The row index reads the same row of several key columns at once.
-        #[allow(clippy::needless_range_loop)]
-        for row in 0..rows {
-            let code: u64 = self
-                .key_strides
+        let mut position = 0;
+        while position < rows {
+            let code = codes[position];
+            let run = codes[position..]
                 .iter()
-                .map(|&(dimension, stride)| u64::from(segment[dimension][row]) * stride)
-                .sum();
+                .position(|&other| other != code)
+                .unwrap_or(rows - position);
             let key = self.key_id(code, &mut last)?;
-            self.key_counts[key as usize] += 1;
-            chunk.key.push(key);
+            self.key_counts[key as usize] += run as u64;
+            chunk.key.extend(std::iter::repeat(key).take(run));
+            position += run;
         }
         let first_id = self.next_scenario_id;
         chunk.scenario_id.extend(first_id..first_id + rows as u64);
@@ -708,7 +737,11 @@ impl Enumerator {
         chunk
             .block
             .extend(std::iter::repeat(block_index as u32).take(rows));
-        for (column, derived) in chunk.derived.iter_mut().zip(&self.derived) {
+        let derived_columns = if with_derived { chunk.derived.len() } else { 0 };
+        for (column, derived) in chunk.derived[..derived_columns]
+            .iter_mut()
+            .zip(&self.derived)
+        {
             column.reserve(rows);
             match (derived.dimensions.as_slice(), derived.strides.as_slice()) {
                 ([first], [_]) => column.extend(

@@ -37,6 +37,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--horizon", type=int, help="episode horizon in 0.5 s steps (default 1500)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
     parser.add_argument("--reward-sharing", action="store_true", help="share rewards: mean over vehicles of the same lane group")
+    parser.add_argument(
+        "--residual-on", metavar="RULE",
+        help="train a residual policy on top of a rule: `anticipate[:SETTINGS]` (the signal-anticipation rule; "
+        "the network's action is added to the rule's)",
+    )
+    parser.add_argument("--critic-warmup", type=int, help="first N updates train only the critic (default 0)")
+    parser.add_argument("--teacher", metavar="RULE", help="warm start by behaviour cloning of a rule (`anticipate`) before PPO")
+    parser.add_argument("--teacher-steps", type=int, default=2000, help="vector steps of teacher rollouts (default 2000)")
+    parser.add_argument("--teacher-epochs", type=int, default=30, help="epochs of the behaviour-cloning fit (default 30)")
     parser.add_argument("--resume", action="store_true", help="continue from --output/checkpoint.pt")
     parser.add_argument("--init-from", type=Path, help="warm start: a checkpoint.pt whose networks start the run")
     parser.add_argument("--yes", action="store_true", help="with --all: start without asking after the estimate")
@@ -48,6 +57,7 @@ def _overrides(args: argparse.Namespace) -> dict:
         "updates": "updates", "rollout_steps": "rollout_steps", "hidden_layers": "hidden_layers",
         "hidden_size": "hidden_size", "minibatches": "minibatches", "learning_rate": "learning_rate",
         "initial_action": "initial_action_mean", "clip": "clip_coef", "initial_log_std": "initial_log_std",
+        "critic_warmup": "critic_warmup_updates",
     }
     values = {field: getattr(args, arg) for arg, field in names.items() if getattr(args, arg) is not None}
     values["seed"] = args.seed
@@ -62,6 +72,8 @@ def _train(args: argparse.Namespace) -> int:
     from ecorust.rl import training
 
     env_options = {"reward_sharing": args.reward_sharing}
+    if args.residual_on:
+        env_options["residual_on"] = args.residual_on
     if args.horizon is not None:
         env_options["horizon_steps"] = args.horizon
     jobs: list[tuple[str, str, Path]]
@@ -108,6 +120,9 @@ def _train(args: argparse.Namespace) -> int:
                 env_options=env_options,
                 progress=progress,
                 init_from=args.init_from,
+                teacher=args.teacher,
+                teacher_steps=args.teacher_steps,
+                teacher_epochs=args.teacher_epochs,
             )
         console.print(summary.describe())
     return 0

@@ -1,9 +1,13 @@
 """The study's observation of every controlled vehicle, built in bulk with numpy.
 
 :class:`ObservationBuilder` turns per-step arrays (one entry per vehicle on the modeled
-approaches, gathered by :class:`ecorust.sumo.Simulation` from one libsumo context subscription)
-into a ``(n_controlled, OBSERVATION_SIZE)`` float32 matrix. No per-vehicle Python objects:
-neighbours are found with one sort and ``searchsorted`` per lane offset.
+approaches, read by :class:`ecorust.sumo.Simulation` from libsumo) into a
+``(n_controlled, OBSERVATION_SIZE)`` float32 matrix. No per-vehicle Python objects:
+neighbours are found with one sort and ``searchsorted`` per lane offset. It is the reference
+definition: :class:`~ecorust.sumo.Simulation` computes the same numbers, bit for bit, in one
+call of the compiled kernel ``ecorust._core.ObservationKernel`` per step (numpy's per-call
+overhead dominated at ~70 vehicles); ``tests/unit/sumo/test_control_kernel.py`` holds the two
+to the same recorded runs.
 
 Features (index, name: meaning → normalisation; range after normalisation):
 

@@ -1,8 +1,9 @@
 """The scoring API: :func:`load_suite` and :class:`Suite` (DESIGN §3 "Scoring API").
 
-Python resolves names to integer codes (vehicle → model index, ``by`` columns → group ids,
-°C → the suite's temperature unit); the Rust engine (``ecorust._core.EmissionSuite``) does the
-rest with the GIL released.
+Python checks the frame and maps ``by`` columns to group ids and °C to the suite's temperature
+unit; the Rust engine does the rest with the GIL released: ``ecorust._core.ModelTable`` resolves
+vehicles to models straight from the columns' Arrow buffers, ``ecorust._core.EmissionSuite``
+scores.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from ecorust._core import EmissionSuite
+from ecorust._core import EmissionSuite, ModelTable
 from ecorust.emissions.spec import CONDITION_INPUTS, SAMPLE_INPUTS, SuiteSpec
 from ecorust.exceptions import ConfigError, DataError
 
@@ -107,6 +108,25 @@ class Suite:
                 if target == model.fuel:
                     self._table[klass, code, model.model_year - self._first_year] = index
         self._table[:, _ELECTRIC, :] = -1
+        self._model_table = ModelTable(
+            self._classes.tolist(),
+            list(FUEL_CODES),
+            [target is None for target in FUEL_CODES.values()],
+            self._first_year,
+            self._years,
+            self._table.reshape(-1).tolist(),
+        )
+        # (class, fuel, year) → model index of every known vehicle type: small lookups (one
+        # vehicle entering a simulation) skip the array path.
+        self._known = {
+            (int(klass), fuel, self._first_year + year): int(self._table[position, code, year])
+            for position, klass in enumerate(self._classes)
+            for code, fuel in enumerate(FUEL_CODES)
+            for year in range(self._years)
+            if self._table[position, code, year] >= -1
+        }
+        # The last condition of rate_g_per_s, as the engine takes it.
+        self._last_condition: tuple[float, float, np.ndarray] | None = None
 
     def __repr__(self) -> str:
         return f"<ecorust Suite `{self.name}`: {len(self.spec.models)} models>"
@@ -140,6 +160,16 @@ class Suite:
         """
         classes = np.asarray(vehicle_class, dtype=np.int64).reshape(-1)
         years = np.asarray(model_year, dtype=np.int64).reshape(-1)
+        if len(classes) <= 16 and not isinstance(fuel, pl.Series):
+            fuels = np.asarray(fuel).reshape(-1)
+            if len(fuels) == len(classes) == len(years):
+                try:
+                    return np.array(
+                        [self._known[(int(c), str(f), int(y))] for c, f, y in zip(classes, fuels, years)],
+                        dtype=np.int64,
+                    )
+                except KeyError:
+                    pass  # unknown somewhere: the array path resolves it or words the error
         fuel_series = fuel if isinstance(fuel, pl.Series) else pl.Series("fuel", np.asarray(fuel).reshape(-1), dtype=pl.Utf8)
         return self._resolve(classes, fuel_series, years)
 
@@ -157,18 +187,40 @@ class Suite:
                 f"column `fuel` is `{as_text[row]}` at row {row if rows is None else int(rows[row])}; allowed: {', '.join(f'`{name}`' for name in FUEL_CODES)}"
             ) from None
 
-    def _resolve_frame(self, trajectories: pl.DataFrame) -> np.ndarray:
-        """Model index per row, resolving each run of rows of one vehicle type once.
+    def _resolve_frame(self, trajectories: pl.DataFrame, threads: int | None = None) -> np.ndarray:
+        """Model index per row, resolved in Rust from the columns' Arrow buffers.
 
-        Trajectory rows come grouped by vehicle, so runs are long: the (class, fuel, year)
-        triples are resolved per run (``rle_id``) and broadcast back, instead of hashing every
-        row's fuel string.
+        The fuel strings are read in place (Arrow ``string_view`` views, or offsets); the
+        first row that does not resolve is worded by :meth:`_resolve`, the Python path.
         """
+        if trajectories.height == 0:
+            return np.zeros(0, dtype=np.int64)
+        chunks = _text_chunks(trajectories["fuel"])
+        if chunks is None:  # an Arrow layout the engine does not read: the polars path
+            return self._resolve_runs(trajectories)
+        index, problem = self._model_table.resolve(
+            _array_chunks(trajectories["vehicle_class"], pl.Int64),
+            _array_chunks(trajectories["model_year"], pl.Int64),
+            chunks,
+            threads,
+        )
+        if problem is not None:
+            row = problem[1]
+            one = trajectories[row : row + 1]
+            self._resolve(
+                one["vehicle_class"].cast(pl.Int64).to_numpy(),
+                one["fuel"],
+                one["model_year"].cast(pl.Int64).to_numpy(),
+                rows=np.array([row]),
+            )
+            raise DataError(f"columns `vehicle_class`, `fuel`, `model_year` do not resolve to a model at row {row}")
+        return index
+
+    def _resolve_runs(self, trajectories: pl.DataFrame) -> np.ndarray:
+        """Model index per row with polars: each run of rows of one vehicle type resolved once."""
         vehicles = trajectories.select(
             pl.col("vehicle_class").cast(pl.Int64), pl.col("fuel"), pl.col("model_year").cast(pl.Int64)
         )
-        if vehicles.height == 0:
-            return np.zeros(0, dtype=np.int64)
         run = vehicles.select(pl.struct(pl.all()).rle_id())["vehicle_class"].to_numpy()
         starts = np.concatenate([[0], np.flatnonzero(np.diff(run)) + 1])
         heads = vehicles[starts]
@@ -202,7 +254,7 @@ class Suite:
             listing = "; ".join(
                 f"{r['vehicle_class']} {r['fuel']} {r['first']}–{r['last']}" for r in available.iter_rows(named=True)
             )
-            column = "vehicle_class" if not (self._classes[position[row]] == classes[row]) else "model_year"
+            column = "vehicle_class" if self._classes[position[row]] != classes[row] else "model_year"
             raise DataError(
                 f"suite `{self.name}` has no model for vehicle_class `{classes[row]}`, fuel `{fuel[row]}`, "
                 f"model_year `{years[row]}` (column `{column}`, row {row if rows is None else int(rows[row])}); "
@@ -333,8 +385,8 @@ class Suite:
             series = trajectories[name]
             if not series.dtype.is_numeric():
                 raise DataError(f"column `{name}` must be numeric, got {series.dtype}")
-            columns.append(np.ascontiguousarray(series.cast(pl.Float64).to_numpy(allow_copy=True), dtype=np.float64))
-        model_index = self._resolve_frame(trajectories)
+            columns.append(_array_chunks(series, pl.Float64))
+        model_index = self._resolve_frame(trajectories, threads)
         condition_ids, condition_values = self._conditions(conditions)
         count = len(condition_ids)
         rows = trajectories.height
@@ -406,13 +458,18 @@ class Suite:
         >>> bool(rates[0] > 0), float(rates[1])
         (True, 0.0)
         """
-        index = np.ascontiguousarray(model_index, dtype=np.int64).reshape(-1)
-        columns = [
-            np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=np.float64), index.shape))
-            for values in (speed, accel, grade)
-        ]
-        temperature = float(temperature_c) * 9.0 / 5.0 + 32.0 if self._temperature_f else float(temperature_c)
-        condition = np.array([[temperature, float(humidity_pct)]], dtype=np.float64)
+        index = model_index
+        if not (type(index) is np.ndarray and index.dtype == np.int64 and index.ndim == 1 and index.flags.c_contiguous):
+            index = np.ascontiguousarray(model_index, dtype=np.int64).reshape(-1)
+        rows = index.shape[0]
+        columns = [_float_column(values, rows) for values in (speed, accel, grade)]
+        last = self._last_condition
+        if last is not None and last[0] == temperature_c and last[1] == humidity_pct:
+            condition = last[2]
+        else:
+            temperature = float(temperature_c) * 9.0 / 5.0 + 32.0 if self._temperature_f else float(temperature_c)
+            condition = np.array([[temperature, float(humidity_pct)]], dtype=np.float64)
+            self._last_condition = (temperature_c, humidity_pct, condition)
         return self._core.score(columns, index, condition, 1.0, mode, threads)
 
     # -- housekeeping ----------------------------------------------------------------------------
@@ -430,6 +487,61 @@ class Suite:
     def clear_lut(self) -> None:
         """Drop the lookup-table cache of ``lut`` mode."""
         self._core.clear_lut()
+
+
+def _float_column(values, rows: int) -> np.ndarray:
+    """``values`` as a contiguous float64 array of ``rows`` values (no copy when it is one)."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (rows,) and values.flags.c_contiguous:
+        return values
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=np.float64), (rows,)))
+
+
+def _array_chunks(column: pl.Series, dtype) -> list[np.ndarray]:
+    """The column's chunks as numpy arrays of ``dtype`` (zero-copy views where polars allows);
+    the engine joins them, in parallel. Many small chunks are joined here instead."""
+    column = column.cast(dtype)
+    if column.n_chunks() > 256:
+        return [np.ascontiguousarray(column.to_numpy())]
+    return [np.ascontiguousarray(chunk.to_numpy()) for chunk in column.get_chunks()]
+
+
+def _as_bytes(buffer) -> np.ndarray:
+    return np.zeros(0, np.uint8) if buffer is None else np.frombuffer(buffer, np.uint8)
+
+
+def _text_chunks(column: pl.Series) -> list | None:
+    """The Arrow buffers of a string column, chunk by chunk, for ``ModelTable.resolve``.
+
+    Each chunk is ``(views, None, data buffers)`` for ``string_view`` or ``(None, offsets,
+    [data])`` for ``string``/``large_string``, as zero-copy numpy views (offsets widened to
+    int64); ``None`` when the column holds nulls or another layout.
+    """
+    try:
+        import pyarrow as pa
+    except ImportError:  # pragma: no cover - pyarrow is a dependency
+        return None
+    if column.dtype != pl.String:
+        column = column.cast(pl.String)
+    chunks = []
+    for chunk in column.get_chunks():
+        try:
+            array = chunk.to_arrow(compat_level=pl.CompatLevel.newest())
+        except (AttributeError, TypeError, NotImplementedError, pa.ArrowException):  # older polars or pyarrow
+            array = chunk.to_arrow()
+        if array.null_count:
+            return None
+        buffers = array.buffers()
+        start, stop = array.offset, array.offset + len(array)
+        kind = array.type
+        if getattr(pa.types, "is_string_view", lambda _: False)(kind):
+            chunks.append((_as_bytes(buffers[1])[start * 16 : stop * 16], None, [_as_bytes(b) for b in buffers[2:]]))
+        elif pa.types.is_large_string(kind) or pa.types.is_string(kind):
+            width = np.int64 if pa.types.is_large_string(kind) else np.int32
+            offsets = np.frombuffer(buffers[1], width)[start : stop + 1].astype(np.int64)
+            chunks.append((None, offsets, [_as_bytes(buffers[2])]))
+        else:
+            return None
+    return chunks
 
 
 def load_suite(name_or_path: str | Path, *, idle_floor=0.0) -> Suite:

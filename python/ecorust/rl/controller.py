@@ -12,8 +12,9 @@
     ``data/policies``). Vehicles whose partition has no trained policy are left to SUMO's
     car-following model (``NaN``: human driving), and the first such partition is logged.
 
-:func:`register` adds the ``policy`` prefix to the controller registry; :mod:`ecorust.control`
-calls it when ``policy:...`` is first asked for.
+:func:`register` adds the ``policy`` prefix and ``anticipate[:SETTINGS]`` (the signal-anticipation
+rule of :mod:`ecorust.rl.teacher`, e.g. ``anticipate:a_up=1.2,lead=3``) to the controller
+registry; :mod:`ecorust.control` calls it when one of them is first asked for.
 """
 
 from __future__ import annotations
@@ -139,6 +140,13 @@ def _factory(argument: str | None) -> Controller:
     return PolicyController(argument)
 
 
+def _anticipate(argument: str | None) -> Controller:
+    from ecorust.rl.teacher import AnticipationController, parse_settings
+
+    return AnticipationController(parse_settings(argument))
+
+
 def register() -> None:
-    """Add the ``policy`` prefix to :mod:`ecorust.control`'s registry (idempotent)."""
+    """Add ``policy`` and ``anticipate`` (:mod:`ecorust.rl.teacher`) to :mod:`ecorust.control`'s registry (idempotent)."""
+    register_controller("anticipate", _anticipate, replace=True)
     register_controller("policy", _factory, replace=True)

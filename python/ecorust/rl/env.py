@@ -31,6 +31,12 @@ Reward
     trajectory row. (α, β, υ) = (35, 3, 1) for π¹ and (10, 3, 1) for π² (DESIGN §4). With
     ``reward_sharing`` every vehicle gets the mean reward of the controlled vehicles on its edge
     (its lane group) at that step.
+Residual policies (``residual_on="anticipate"``)
+    The agent's action is a correction added to the normalised action of a rule of
+    :mod:`ecorust.rl.teacher` (the signal-anticipation rule): ``u = clip(u_rule + u_agent, −1, 1)``.
+    A policy that outputs 0 drives exactly like the rule, so PPO starts from a competent driver
+    (residual policy learning) instead of from scratch. Exported policies record the rule and
+    add it back at inference (:class:`ecorust.rl.policy.Policy`).
 Termination and truncation
     A vehicle that left the modeled approaches terminates; at the horizon every remaining agent
     is truncated. Steps with no controlled vehicle on the network are simulated without
@@ -163,6 +169,9 @@ class EcoDrivingEnv(ParallelEnv):
         Emission condition of the reward.
     reward_sharing
         Give each vehicle the mean reward of the controlled vehicles on its edge.
+    residual_on
+        ``None`` or a rule spec (``anticipate`` or ``anticipate:SETTINGS``): actions are
+        corrections to the rule's (see the module docstring).
 
     Examples
     --------
@@ -186,8 +195,13 @@ class EcoDrivingEnv(ParallelEnv):
         temperature_c: float = 20.0,
         humidity_pct: float = 50.0,
         reward_sharing: bool = False,
+        residual_on: str | None = None,
     ):
         from ecorust import scenarios
+        from ecorust.rl.teacher import parse_base
+
+        self.residual_on = residual_on or None
+        self._base = parse_base(self.residual_on) if self.residual_on else None
 
         if weights is None:
             if variant not in VARIANTS:
@@ -346,6 +360,8 @@ class EcoDrivingEnv(ParallelEnv):
         for agent, action in actions.items():
             if agent in position:
                 u[position[agent]] = np.asarray(action, dtype=np.float64).reshape(-1)[0]
+        if self._base is not None:
+            u = np.where(np.isnan(u), np.nan, np.clip(u + self._base(last["values"]), -1.0, 1.0))
         # Agents without an action (NaN) are left to SUMO for this step.
         accel = np.where(np.isnan(u), np.nan, action_to_accel(np.nan_to_num(u)))
         self.simulation.step(accel)

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import polars as pl
 
-__all__ = ["evaluate_controllers", "summarise_evaluation"]
+__all__ = ["evaluate_controllers", "summarise_evaluation", "signal_free_bound"]
 
 logger = logging.getLogger(__name__)
 
@@ -121,3 +121,89 @@ def summarise_evaluation(frame: pl.DataFrame, baseline: str = "human") -> pl.Dat
         pl.len().alias("environments"),
     )
     return summary.sort("controller")
+
+
+def _complete_vehicle_co2(result, suite) -> pl.DataFrame:
+    """``vehicle_id, leg, co2_g`` of the vehicles that crossed the modeled approaches inside the window."""
+    trajectories = result.trajectories
+    t_min, t_max = trajectories["t"].min(), trajectories["t"].max()
+    info = trajectories.group_by("vehicle_id").agg(
+        pl.col("t").min().alias("t0"), pl.col("t").max().alias("t1"),
+        pl.col("segment").first().alias("first"), pl.col("segment").last().alias("last"), pl.col("leg").first().alias("leg"),
+    )
+    complete = info.filter(
+        (pl.col("t0") > t_min + 1.0) & (pl.col("t1") < t_max - 1.0) & (pl.col("first") == "approach") & (pl.col("last") == "exit")
+    )
+    columns = ["scenario_key", "vehicle_id", "t", "speed", "accel", "grade", "vehicle_class", "fuel", "model_year"]
+    scored = suite.score(trajectories.filter(pl.col("vehicle_id").is_in(complete["vehicle_id"].implode())).select(columns), by=["vehicle_id"])
+    co2 = next(c for c in scored.columns if c.startswith("co2"))
+    return complete.select("vehicle_id", "leg").join(scored.select("vehicle_id", pl.col(co2).alias("co2_g")), on="vehicle_id")
+
+
+def signal_free_bound(
+    partition: int | str,
+    environments: Sequence[int] | None = None,
+    seeds: Sequence[int] = (0,),
+    workers: int = 2,
+    horizon_steps: int = 1500,
+) -> pl.DataFrame:
+    """How much CO2 per vehicle the signal costs human drivers: an upper bound for eco-driving at it.
+
+    For every environment and seed, three ``human`` runs of the same demand: the environment as
+    it is, then with legs A/C under a green longer than the run (B/D red throughout), then the
+    converse. CO2 per vehicle is the mean over vehicles that crossed the modeled approaches
+    inside the window (scored with ``neuralmoves`` at the default condition, as in
+    :func:`evaluate_controllers`). ``free`` pools the A/C vehicles of the second run with the B/D
+    vehicles of the third: every vehicle drives the same roads, speed limits and demand but never
+    meets a red light. ``bound_pct = 1 − free / signal``: no signal-aware controller that keeps to
+    the speed limit profile of human drivers can cut more (it can only remove the stops and
+    slow-downs the signal causes, and these runs have none).
+
+    Returns
+    -------
+    polars.DataFrame
+        ``environment, seed, signal_g_per_vehicle, free_g_per_vehicle, bound_pct, vehicles_signal, vehicles_free``.
+    """
+    from ecorust import scenarios
+    from ecorust.emissions import load_suite
+    from ecorust.exceptions import SimulationError
+    from ecorust.rl.env import _resolve_partition
+    from ecorust.rl.training import split_environments
+    from ecorust.sumo import run_many, training_scenario
+
+    partition_id = _resolve_partition(partition)
+    grid = scenarios.training_grid(partition_id)
+    if environments is None:
+        environments = split_environments(grid.height)[1].tolist()
+    tasks, labels = [], []
+    name = scenarios.partition_name(partition_id)
+    for environment in environments:
+        row = dict(grid.row(int(environment), named=True))
+        long_s = float(horizon_steps) + 1000.0
+        variants = {
+            "signal": row,
+            "free_ac": {**row, "green_s": long_s, "offset": 0.0},
+            "free_bd": {**row, "green_s": 1.0, "red_s": long_s, "offset": 0.0},
+        }
+        for label, values in variants.items():
+            scenario = training_scenario(values, penetration=float(row["penetration"]), horizon_steps=horizon_steps, key=f"{name}/env{environment}/{label}")
+            for seed in seeds:
+                tasks.append((scenario, "human", int(seed)))
+                labels.append((int(environment), int(seed), label))
+    results = run_many(tasks, workers=workers, safety=False, score_emissions=False)
+    suite = load_suite("neuralmoves")
+    per_run: dict[tuple[int, int], dict[str, pl.DataFrame]] = {}
+    for (environment, seed, label), result in zip(labels, results):
+        if result.failed:
+            raise SimulationError(f"signal-free bound: run `{label}`, seed {seed} failed: {result.error}", scenario_key=f"env{environment}/{label}")
+        per_run.setdefault((environment, seed), {})[label] = _complete_vehicle_co2(result, suite)
+    rows = []
+    for (environment, seed), runs in per_run.items():
+        signal = runs["signal"]
+        free = pl.concat([runs["free_ac"].filter(pl.col("leg").is_in(["A", "C"])), runs["free_bd"].filter(pl.col("leg").is_in(["B", "D"]))])
+        signal_mean, free_mean = float(signal["co2_g"].mean()), float(free["co2_g"].mean())
+        rows.append({
+            "environment": environment, "seed": seed, "signal_g_per_vehicle": signal_mean, "free_g_per_vehicle": free_mean,
+            "bound_pct": 100.0 * (1.0 - free_mean / signal_mean), "vehicles_signal": signal.height, "vehicles_free": free.height,
+        })
+    return pl.DataFrame(rows).sort("environment", "seed")

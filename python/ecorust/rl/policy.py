@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +118,7 @@ class Policy:
     biases: list[np.ndarray]
     metadata: dict[str, Any]
     path: Path | None = None
+    _base: Any = field(default=None, repr=False, compare=False)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Policy:
@@ -168,8 +169,20 @@ class Policy:
         return h.astype(np.float32)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Deterministic normalised actions in [-1, 1], ``float32[N, action_dim]``."""
-        return np.clip(self.mean(obs), -1.0, 1.0)
+        """Deterministic normalised actions in [-1, 1], ``float32[N, action_dim]``.
+
+        A residual policy (metadata ``action.residual_on``, e.g. ``anticipate``) adds its rule's
+        normalised action to the network's mean before clipping, as in training.
+        """
+        mean = self.mean(obs)
+        base = self.metadata.get("action", {}).get("residual_on")
+        if base:
+            from ecorust.rl.teacher import parse_base
+
+            if self._base is None:
+                self._base = parse_base(base)
+            mean = mean + self._base(np.asarray(obs))[:, None].astype(np.float32)
+        return np.clip(mean, -1.0, 1.0)
 
     def accelerations(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic accelerations (m/s²), ``float32[N]``, within the metadata's bounds."""

@@ -108,6 +108,10 @@ class PPOConfig:
     """Seed of random, numpy, torch and the environments' episode seeds."""
     checkpoint_every: int = 10
     """Write a checkpoint every this many updates (and after the last)."""
+    critic_warmup_updates: int = 0
+    """The first this many updates train only the critic (ours): the actor — a warm start such
+    as a residual policy on a rule — does not move while the value function is still random,
+    and the KL coefficient is not adapted. 0 = off."""
     torch_threads: int = 1
     """torch intra-op threads in the learner process."""
 
@@ -117,6 +121,8 @@ class PPOConfig:
         for name in positive:
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"PPO `{name}` must be ≥ 1, got `{getattr(self, name)}`")
+        if int(self.critic_warmup_updates) < 0:
+            raise ConfigError(f"PPO `critic_warmup_updates` must be ≥ 0, got `{self.critic_warmup_updates}`")
         for name in ["gamma", "gae_lambda"]:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"PPO `{name}` must be in [0, 1], got `{getattr(self, name)}`")
@@ -405,9 +411,12 @@ def train(
             env_steps += config.rollout_steps * envs.num_envs
 
             # ---- Optimisation -----------------------------------------------------------------
-            stats = _optimise(model, optimizer, steps, advantages, returns, config, kl_coef)
+            critic_only = update <= config.critic_warmup_updates
+            stats = _optimise(model, optimizer, steps, advantages, returns, config, kl_coef, critic_only=critic_only)
             # Adaptive KL coefficient (RLlib's rule).
-            if stats["approx_kl"] > 2.0 * config.kl_target:
+            if critic_only:
+                pass
+            elif stats["approx_kl"] > 2.0 * config.kl_target:
                 kl_coef *= 1.5
             elif stats["approx_kl"] < 0.5 * config.kl_target:
                 kl_coef *= 0.5
@@ -456,8 +465,8 @@ def train(
     return TrainResult(model, max(update, start_update), agent_steps, env_steps, wall_total, log_path, history)
 
 
-def _optimise(model, optimizer, steps, advantages, returns, config: PPOConfig, kl_coef: float) -> dict[str, float]:
-    """``config.epochs`` passes of clipped PPO with KL penalty over the rollout."""
+def _optimise(model, optimizer, steps, advantages, returns, config: PPOConfig, kl_coef: float, critic_only: bool = False) -> dict[str, float]:
+    """``config.epochs`` passes of clipped PPO with KL penalty over the rollout (``critic_only``: the value loss alone)."""
     import torch
 
     obs = torch.from_numpy(np.concatenate([s["obs"] for s in steps]))
@@ -490,7 +499,10 @@ def _optimise(model, optimizer, steps, advantages, returns, config: PPOConfig, k
             value_clipped = old_value[index] + (value - old_value[index]).clamp(-config.value_clip, config.value_clip)
             value_loss = 0.5 * torch.max((value - ret_all[index]) ** 2, (value_clipped - ret_all[index]) ** 2).mean()
             entropy = dist.entropy().sum(-1).mean()
-            loss = policy_loss + kl_coef * kl - config.entropy_coef * entropy + config.value_coef * value_loss
+            if critic_only:
+                loss = config.value_coef * value_loss
+            else:
+                loss = policy_loss + kl_coef * kl - config.entropy_coef * entropy + config.value_coef * value_loss
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.max_grad_norm)

@@ -135,6 +135,10 @@ def train_policy(
     env_options: dict[str, Any] | None = None,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
     init_from: str | os.PathLike[str] | None = None,
+    teacher: str | None = None,
+    teacher_steps: int = 2000,
+    teacher_epochs: int = 30,
+    teacher_progress: Callable[[str, int, int], None] | None = None,
 ) -> TrainingSummary:
     """Train and export the policy of one partition and variant.
 
@@ -159,6 +163,13 @@ def train_policy(
     init_from
         A checkpoint (``checkpoint.pt``) whose networks start this run (warm start, e.g. from
         the 100 % adoption policy); ignored on resume.
+    teacher, teacher_steps, teacher_epochs
+        Warm start by behaviour cloning (:func:`ecorust.rl.teacher.behaviour_clone`): roll the
+        teacher (``anticipate``) out for ``teacher_steps`` vector steps in the training
+        environments, fit the networks to it for ``teacher_epochs`` epochs (written to
+        ``output/teacher.pt``), then run PPO from there. Not with ``init_from``; skipped on resume.
+    teacher_progress
+        ``(stage, done, total)`` callback of the cloning stage.
 
     Returns
     -------
@@ -171,8 +182,11 @@ def train_policy(
         raise ConfigError(f"variant must be one of {sorted(VARIANTS)}, got `{variant}`")
     partition_id = _resolve_partition(partition)
     name = scenarios.partition_name(partition_id)
-    config = PPOConfig(**{**SUMO_PPO_DEFAULTS, **(ppo_overrides or {})})
     env_options = dict(env_options or {})
+    defaults = dict(SUMO_PPO_DEFAULTS)
+    if env_options.get("residual_on"):
+        defaults["initial_action_mean"] = 0.0  # a residual policy starts as its rule
+    config = PPOConfig(**{**defaults, **(ppo_overrides or {})})
     train_ids, held_out = split_environments()
     weights = VARIANTS[variant]
     metadata = {
@@ -186,6 +200,24 @@ def train_policy(
         "workers": workers,
     }
     make_env = make_vector_env(partition_id, variant, workers, env_options, train_ids)
+    if teacher is not None and init_from is not None:
+        raise ConfigError("give either a teacher (behaviour-cloning warm start) or init_from, not both")
+    if teacher is not None and not resume:
+        from ecorust.rl.teacher import behaviour_clone
+
+        cloned = behaviour_clone(
+            make_env, config, output, teacher=teacher, steps=teacher_steps, epochs=teacher_epochs,
+            seed=config.seed, progress=teacher_progress,
+        )
+        init_from = cloned.checkpoint
+        metadata["teacher"] = {
+            "name": teacher, "steps": teacher_steps, "epochs": teacher_epochs, "samples": cloned.samples,
+            "actor_mse": cloned.actor_mse, "critic_mse": cloned.critic_mse,
+            "teacher_return_per_vehicle": cloned.teacher_return_per_vehicle,
+            "teacher_co2_g_per_vehicle": cloned.teacher_co2_g_per_vehicle, "wall_s": round(cloned.wall_s, 1),
+        }
+        metadata["init_from"] = str(init_from)
+        logger.info("behaviour cloning of `%s`: %d samples, actor MSE %.4f, %.0f s", teacher, cloned.samples, cloned.actor_mse, cloned.wall_s)
     result = train(
         make_env, config, output, resume=resume, progress=progress, metadata=metadata,
         init_from=None if resume else init_from,
@@ -201,6 +233,7 @@ def _export(model, output: Path, metadata: dict[str, Any], config: PPOConfig, up
     from ecorust.rl.env import CRITIC_FEATURES, FEATURE_BOUNDS
     from ecorust.rl.policy import export_policy, git_commit
 
+    residual_on = (metadata.get("env_options") or {}).get("residual_on")
     policy_metadata = {
         **metadata,
         "observation": {
@@ -212,7 +245,9 @@ def _export(model, output: Path, metadata: dict[str, Any], config: PPOConfig, up
         "action": {
             "max_accel_mps2": float(ACCEL_BOUNDS_MPS2[1]),
             "max_decel_mps2": float(-ACCEL_BOUNDS_MPS2[0]),
-            "meaning": "u in [-1, 1]; accel = u*max_accel for u >= 0, u*max_decel for u < 0 (deterministic: clipped mean)",
+            "meaning": "u in [-1, 1]; accel = u*max_accel for u >= 0, u*max_decel for u < 0 (deterministic: clipped mean)"
+            + ("; residual policy: u = clip(rule's u + mean, -1, 1)" if residual_on else ""),
+            "residual_on": residual_on,
         },
         "training": {
             "ppo": config.to_dict(),

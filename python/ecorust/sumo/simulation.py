@@ -11,11 +11,17 @@
     result = simulation.finish()                          # trajectories + metrics
     simulation.close()                                    # removes the temp directory
 
-Costs per step are kept low: one context subscription on ``TL`` returns every vehicle on the
-modeled approaches; the observations are built with numpy; trajectories are not collected in
-Python at all but written by SUMO itself (FCD output as Parquet, read once at the end). With a
-controller that needs no observations (``human``, ``glosa``) the whole run is one
-``simulationStep`` call.
+Costs per step are kept low: libsumo's vehicle ids and lane ids, then speed, lane position and
+signals of the vehicles on the modeled approaches, are read in bulk (``map`` over libsumo's
+getters: cheaper than a context subscription, which SUMO fills every step and libsumo converts
+into one dictionary per vehicle); one call into the compiled kernel
+(``ecorust._core.ObservationKernel``) turns them into the state arrays and the observations, a
+second one the accelerations into target speeds (the numpy reference of both,
+:class:`ObservationBuilder` and the ``_reference`` methods here, gives bit-identical results
+and is kept for the tests);
+trajectories are not collected in Python at all but written by SUMO itself (FCD output as
+Parquet, read once at the end). With a controller that needs no observations (``human``,
+``glosa``) the whole run is one ``simulationStep`` call.
 
 libsumo allows one simulation per process: a second live :class:`Simulation` in the same
 process raises :class:`SimulationError`; run simulations in parallel with processes.
@@ -194,6 +200,11 @@ class Simulation:
         self._step = 0
         self._run_dir: Path | None = None
         self._runs = 0
+        #: Build states and observations with the compiled kernel (``False``: the numpy
+        #: reference path, identical results; for tests).
+        self._use_kernel = True
+        self._kernel: Any = None
+        self._observed: tuple | None = None
         #: CPU seconds spent inside SUMO's ``simulationStep`` since :meth:`reset` (diagnostics).
         self.sumo_cpu_s = 0.0
 
@@ -237,6 +248,8 @@ class Simulation:
                     code * 16 + index, index, lanes, role, self._legs[leg], tail, info.edge_speed_mps[edge]
                 )
         self._next_edge_code = len(edges)
+        lane_ints = np.array([entry[:4] for entry in self._lane.values()], dtype=np.int64).reshape(-1, 4)
+        lane_floats = np.array([entry[5:7] for entry in self._lane.values()], dtype=np.float64).reshape(-1, 2)
         self._lane_entries = [_OFF_NETWORK, *self._lane.values()]
         self._lane_row = {lane: row + 1 for row, lane in enumerate(self._lane)}
         self._lane_array = np.array(self._lane_entries, dtype=np.float64)
@@ -265,6 +278,11 @@ class Simulation:
                     links = self._link_table[last, :, to_leg]
                     if (links >= 0).any():
                         self._link_table[code, :, to_leg] = links[links >= 0][0]
+        from ecorust._core import ObservationKernel
+
+        self._kernel = ObservationKernel(
+            list(self._lane), lane_ints, lane_floats, self._next_edge_code, self._link_table
+        )
 
     def _junction_lane(self, lane: str) -> tuple[int, int, int, int, int, float, float] | None:
         if not lane.startswith(":TL_"):
@@ -344,17 +362,28 @@ class Simulation:
         self._step = 0
         self.sumo_cpu_s = 0.0
         self._speed_set: set[str] = set()
-        self._last: tuple[list[str], np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._last: list[str] | None = None
+        self._last_reference: tuple | None = None
         self._timer = self._read_timer(libsumo)
-        if self.controller.needs_observations:
-            # Just beyond the longest modeled approach: fewer ghost-area vehicles to filter out.
-            reach = [info.approach_length_m(leg) for leg in info.approach_edges]
-            reach += [info.edge_length_m.get(edge, 0.0) for edge in info.exit_edges.values()]
-            radius = max(reach) + 25.0
-            libsumo.junction.subscribeContext(
-                "TL", _CMD_GET_VEHICLE_VARIABLE, radius, [_VAR_SPEED, _VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SIGNALS]
-            )
         self._builder = ObservationBuilder(self._timer, scenario.penetration)
+        timer = self._timer
+        self._kernel.set_run(
+            self._index_of, np.asarray(self._eco, dtype=bool), np.asarray(self._turn, dtype=np.int64),
+            np.asarray(self._destination, dtype=np.int64), np.asarray(self._length, dtype=np.float64),
+            np.asarray(self._origin_speed, dtype=np.float64), self._origin_length,
+            np.asarray(timer.codes, dtype=np.int8), timer.time_left, timer.to_green_1, timer.to_green_2,
+            np.asarray(timer.green_share, dtype=np.float64), float(timer.cycle_s), float(timer.resolution_s),
+            int(timer.grid_size), float(scenario.penetration),
+        )
+        self._observed = None
+        # libsumo's own functions, not their Python wrappers (one Python call less each).
+        raw = getattr(libsumo, "_libsumo", None)
+        vehicle = libsumo.vehicle
+        self._set_speed = getattr(raw, "vehicle_setSpeed", vehicle.setSpeed)
+        self._getters = tuple(
+            getattr(raw, f"vehicle_{name}", getattr(vehicle, name))
+            for name in ("getIDList", "getLaneID", "getSpeed", "getLanePosition", "getSignals")
+        )
         self.controller.reset(self.seed, {"scenario": scenario, "network": info})
 
     def _command(self, info: NetworkInfo, routes: Path, run_dir: Path) -> list[str]:
@@ -440,19 +469,76 @@ class Simulation:
 
     def cycle_position_s(self) -> float:
         """Position in the signal cycle of ``TL`` (s)."""
-        libsumo = _libsumo()
+        libsumo = self._sumo if self._running else _libsumo()
         phase = libsumo.trafficlight.getPhase("TL")
         remaining = libsumo.trafficlight.getNextSwitch("TL") - libsumo.simulation.getTime()
         if phase >= len(self._phase_durations):
             return 0.0
         return float(self._phase_starts[phase] + self._phase_durations[phase] - remaining)
 
+    def _subscription_results(self) -> dict:
+        """Speed, lane, lane position and signals of every vehicle, keyed like a libsumo subscription.
+
+        Input of the numpy reference path (the kernel path reads the same getters in bulk).
+        """
+        if self._step == 0:
+            return {}
+        get_ids, get_lane, get_speed, get_position, get_signals = self._getters
+        return {
+            vehicle_id: {_VAR_SPEED: get_speed(vehicle_id), _VAR_LANE_ID: get_lane(vehicle_id),
+                         _VAR_LANEPOSITION: get_position(vehicle_id), _VAR_SIGNALS: get_signals(vehicle_id)}
+            for vehicle_id in get_ids()
+        }
+
+    def _current(self) -> tuple:
+        """This step's kernel output (computed once per step; see :meth:`step_arrays`).
+
+        State reading: libsumo's vehicle ids (sorted by id, as a subscription's results are)
+        and lane ids; the kernel keeps those on the modeled approaches; their speed, lane
+        position and signals follow, one getter call each. This costs less than a context
+        subscription, which SUMO fills on every step (≈ 50–80 µs here) and which libsumo then
+        converts into a dictionary per vehicle (≈ 1 µs each, whatever the variables).
+        """
+        if self._observed is None:
+            kernel = self._kernel
+            if self._step == 0:  # nothing is inserted before the first step
+                kernel.select([], [])
+                self._observed = kernel.observe([], [], [], 0.0)
+                return self._observed
+            get_ids, get_lane, get_speed, get_position, get_signals = self._getters
+            ids = get_ids()
+            kept = kernel.select(ids, list(map(get_lane, ids)))
+            self._observed = kernel.observe(
+                list(map(get_speed, kept)), list(map(get_position, kept)), list(map(get_signals, kept)),
+                self.cycle_position_s(),
+            )
+        return self._observed
+
     def step_arrays(self) -> StepArrays:
-        """State of every vehicle on the modeled approaches (needs a controller with observations)."""
+        """State of every vehicle on the modeled approaches now (read once per step, then cached)."""
         self._require_running()
-        libsumo = self._sumo
-        # Before the first step libsumo still holds the previous run's results: no vehicle yet.
-        results = libsumo.junction.getContextSubscriptionResults("TL") if self._step > 0 else {}
+        if not self._use_kernel:
+            return self._step_arrays_reference(self._subscription_results())
+        ids, ints, floats = self._current()[:3]
+        # Fresh arrays on every call, as the caller may modify them.
+        ints, floats = ints.copy(), floats.copy()
+        return StepArrays(
+            vehicle_ids=list(ids),
+            index=ints[0],
+            speed_mps=floats[0],
+            position_m=floats[1],
+            length_m=floats[2],
+            lane_key=ints[1],
+            lane_index=ints[2],
+            lane_count=ints[3],
+            role=ints[4],
+            distance_to_stop_m=floats[3],
+            signals=ints[5],
+            speed_limit_mps=floats[4],
+        )
+
+    def _step_arrays_reference(self, results: dict) -> StepArrays:
+        """:meth:`step_arrays` in numpy (the reference of the compiled kernel)."""
         ids = list(results)
         values = list(results.values())
         rows = self._lane_rows(list(map(_GET_LANE, values)))  # may grow the table: index after
@@ -500,7 +586,26 @@ class Simulation:
             raise SimulationError(
                 f"controller `{self.controller.name}` takes no observations", scenario_key=self.scenario.key
             )
-        state = self.step_arrays()
+        if not self._use_kernel:
+            return self._observations_reference()
+        _, ints, floats, controlled, ids, values = self._current()
+        index = ints[0][controlled]
+        self._last = ids
+        # Fresh objects on every call (the cached step stays intact if the caller edits them).
+        return Observations(
+            vehicle_ids=list(ids),
+            values=values.copy(),
+            speed_mps=floats[0][controlled],
+            speed_limit_mps=floats[4][controlled],
+            role=ints[4][controlled],
+            vehicle_class=self._class[index],
+            fuel=self._fuel[index],
+            model_year=self._year[index],
+        )
+
+    def _observations_reference(self) -> Observations:
+        """:meth:`observations` in numpy (the reference of the compiled kernel)."""
+        state = self._step_arrays_reference(self._subscription_results())
         controlled = np.flatnonzero(self._eco[state.index]) if len(state) else np.zeros(0, np.int64)
         index = state.index[controlled]
         lane_key = state.lane_key[controlled]
@@ -516,7 +621,8 @@ class Simulation:
             state, controlled, link, self._turn[index], self._origin_length[index], self.cycle_position_s()
         )
         ids = [state.vehicle_ids[i] for i in controlled]
-        self._last = (
+        self._last = ids
+        self._last_reference = (
             ids, state.speed_mps[controlled], state.speed_limit_mps[controlled], state.lane_count[controlled],
             state.role[controlled], state.signals[controlled], self._turn[index],
         )
@@ -534,7 +640,52 @@ class Simulation:
     def _apply(self, accelerations: np.ndarray | Mapping[str, float]) -> None:
         if self._last is None:
             raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
-        ids, speed, limit, lanes, role, signals, turn = self._last
+        if not self._use_kernel:
+            self._apply_reference(accelerations)
+            return
+        ids = self._last
+        if isinstance(accelerations, Mapping):
+            values = np.array([accelerations.get(vehicle_id, np.nan) for vehicle_id in ids], dtype=np.float64)
+        else:
+            values = np.asarray(accelerations, dtype=np.float64).reshape(-1)
+            if len(values) != len(ids):
+                raise ConfigError(f"got {len(values)} accelerations for {len(ids)} controlled vehicles")
+        low, high = self.accel_bounds_mps2
+        # Same rule and arithmetic as _apply_reference (documented there), in the kernel.
+        commanded, targets, released, ambiguous = self._kernel.commands(values, low, high, self.scenario.step_s)
+        vehicle = self._sumo.vehicle
+        for vehicle_id, direction, target in ambiguous:
+            if vehicle.getLaneChangeState(vehicle_id, direction)[0] & (_LCA_LEFT if direction == 1 else _LCA_RIGHT):
+                released.append(vehicle_id)
+            else:
+                commanded.append(vehicle_id)
+                targets.append(target)
+        speed_set = self._speed_set
+        if speed_set:
+            gone = speed_set.difference(ids)
+            if gone:
+                self._release(gone)
+            for vehicle_id in released:
+                if vehicle_id in speed_set:
+                    vehicle.setSpeed(vehicle_id, -1.0)
+                    vehicle.setSpeedMode(vehicle_id, 31)
+                    speed_set.discard(vehicle_id)
+        # Per vehicle the speed mode is set before its speed, as in _apply_reference; the
+        # order across vehicles does not matter (each call changes only its own vehicle).
+        if not speed_set.issuperset(commanded):
+            new = [vehicle_id for vehicle_id in commanded if vehicle_id not in speed_set]
+            set_speed_mode = vehicle.setSpeedMode
+            for vehicle_id in new:
+                set_speed_mode(vehicle_id, _CONTROLLED_SPEED_MODE)
+            speed_set.update(new)
+        for _ in map(self._set_speed, commanded, targets):
+            pass
+
+    def _apply_reference(self, accelerations: np.ndarray | Mapping[str, float]) -> None:
+        """:meth:`_apply` in numpy (the reference of the compiled kernel)."""
+        if self._last_reference is None:
+            raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
+        ids, speed, limit, lanes, role, signals, turn = self._last_reference
         if isinstance(accelerations, Mapping):
             values = np.array([accelerations.get(vehicle_id, np.nan) for vehicle_id in ids], dtype=np.float64)
         else:
@@ -622,6 +773,7 @@ class Simulation:
             raise SimulationError(f"SUMO step failed: {error}", scenario_key=self.scenario.key, sim_time_s=self.time_s) from error
         self._step += 1
         self._last = None
+        self._observed = None
 
     def advance(self, steps: int | None = None) -> None:
         """Advance ``steps`` (default: to the end of the horizon) with no control, in one SUMO call."""
@@ -635,6 +787,7 @@ class Simulation:
         except libsumo.TraCIException as error:
             raise SimulationError(f"SUMO step failed: {error}", scenario_key=self.scenario.key, sim_time_s=self.time_s) from error
         self._step = target
+        self._observed = None
 
     # ------------------------------------------------------------------ results
     def _shutdown(self) -> dict[str, int]:

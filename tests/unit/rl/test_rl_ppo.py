@@ -149,3 +149,22 @@ def test_rl_ppo_resume_after_kill_continues_the_same_run(tmp_path):
 def test_rl_ppo_resume_without_checkpoint_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="resume"):
         train(partial(_make_toy, envs=1), PPOConfig(updates=1), tmp_path, resume=True)
+
+
+def test_rl_ppo_critic_warmup_keeps_the_actor_and_fits_the_critic(tmp_path):
+    """During the warm-up updates only the critic moves; afterwards the actor trains as usual."""
+    from ecorust.rl.ppo import ActorCritic
+
+    config = PPOConfig(updates=3, rollout_steps=16, hidden_layers=1, hidden_size=16, critic_warmup_updates=3, seed=2)
+    make = partial(_make_toy, horizon=40, envs=2)
+    result = train(make, config, tmp_path / "warm")
+    torch.manual_seed(2)
+    start = ActorCritic(5, 5, config)
+    for name, value in start.state_dict().items():
+        moved = not torch.equal(value, result.model.state_dict()[name])
+        assert moved == name.startswith("critic."), name
+    assert all(row["kl_coef"] == config.kl_coef for row in result.history)
+    later = train(make, PPOConfig(**{**config.to_dict(), "updates": 4, "adam_betas": config.adam_betas}), tmp_path / "after")
+    assert not torch.equal(later.model.state_dict()["actor.0.weight"], start.state_dict()["actor.0.weight"])
+    with pytest.raises(ConfigError, match="critic_warmup_updates"):
+        PPOConfig(critic_warmup_updates=-1).validate()
