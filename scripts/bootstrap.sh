@@ -24,6 +24,17 @@ if [ ${#need_apt[@]} -gt 0 ]; then
     fi
 fi
 
+# A C compiler: the Rust linker calls `cc`, and zstd-sys (the Parquet writer's zstd) compiles C.
+if ! command -v cc >/dev/null; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "bootstrap: installing a C compiler (gcc)"
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc libc6-dev >/dev/null
+    else
+        echo "bootstrap: no C compiler (cc) found; install gcc (needs root)" >&2
+    fi
+fi
+
 if [ ! -x "$venv/bin/python" ]; then
     "$python" -m venv "$venv"
 fi

@@ -172,6 +172,10 @@ class EcoDrivingEnv(ParallelEnv):
     residual_on
         ``None`` or a rule spec (``anticipate`` or ``anticipate:SETTINGS``): actions are
         corrections to the rule's (see the module docstring).
+    record
+        Let SUMO write FCD and trip-info outputs (``simulation.finish()`` then returns the
+        trajectories). Off by default: training never reads them, and they cost ≈ 30 % of
+        SUMO's step time.
 
     Examples
     --------
@@ -196,10 +200,12 @@ class EcoDrivingEnv(ParallelEnv):
         humidity_pct: float = 50.0,
         reward_sharing: bool = False,
         residual_on: str | None = None,
+        record: bool = False,
     ):
         from ecorust import scenarios
         from ecorust.rl.teacher import parse_base
 
+        self.record = bool(record)
         self.residual_on = residual_on or None
         self._base = parse_base(self.residual_on) if self.residual_on else None
 
@@ -281,7 +287,7 @@ class EcoDrivingEnv(ParallelEnv):
             warmup_steps=self.warmup_steps,
             key=f"{self.partition_name}/env{environment}",
         )
-        self.simulation = Simulation(scenario, _ExternalController())
+        self.simulation = Simulation(scenario, _ExternalController(), record=self.record)
         self.simulation.reset(seed=int(self._rng.integers(2**31 - 1)))
         if self.warmup_steps:
             self.simulation.advance(self.warmup_steps)

@@ -58,7 +58,7 @@ def test_rl_env_rewards_equal_the_formula_recomputed_from_trajectories():
     from ecorust.emissions import load_suite
 
     weights = VARIANTS["pi2"]
-    env = EcoDrivingEnv(PARTITION, "pi2", horizon_steps=100)
+    env = EcoDrivingEnv(PARTITION, "pi2", horizon_steps=100, record=True)
     rng = np.random.default_rng(1)
     records = []
     env.reset(seed=2, options={"environment": 1234})
