@@ -185,6 +185,9 @@ def train_policy(
     env_options = dict(env_options or {})
     defaults = dict(SUMO_PPO_DEFAULTS)
     if env_options.get("residual_on"):
+        from ecorust.rl.teacher import parse_base
+
+        parse_base(env_options["residual_on"])  # a bad rule spec fails here, not in a worker
         defaults["initial_action_mean"] = 0.0  # a residual policy starts as its rule
     config = PPOConfig(**{**defaults, **(ppo_overrides or {})})
     train_ids, held_out = split_environments()
@@ -202,6 +205,8 @@ def train_policy(
     make_env = make_vector_env(partition_id, variant, workers, env_options, train_ids)
     if teacher is not None and init_from is not None:
         raise ConfigError("give either a teacher (behaviour-cloning warm start) or init_from, not both")
+    if teacher is not None and env_options.get("residual_on"):
+        raise ConfigError("a residual policy starts as its rule already: drop --teacher or --residual-on")
     if teacher is not None and not resume:
         from ecorust.rl.teacher import behaviour_clone
 

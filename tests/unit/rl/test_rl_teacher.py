@@ -148,3 +148,14 @@ def test_rl_behaviour_cloning_fits_the_rule(sumo_available, tmp_path):
     fresh = ActorCritic(len(FEATURES), len(FEATURES) + 4, config)
     fresh.load_state_dict(state["model"])
     assert float(fresh.log_std.detach()[0]) == pytest.approx(-1.5)
+
+
+def test_rl_train_policy_rejects_teacher_with_residual_or_warm_start(tmp_path):
+    from ecorust.rl.training import train_policy
+
+    with pytest.raises(ConfigError, match="residual"):
+        train_policy(21, "pi1", tmp_path, teacher="anticipate", env_options={"residual_on": "anticipate"})
+    with pytest.raises(ConfigError, match="init_from"):
+        train_policy(21, "pi1", tmp_path, teacher="anticipate", init_from=tmp_path / "x.pt")
+    with pytest.raises(ConfigError, match="unknown rule"):
+        train_policy(21, "pi1", tmp_path, env_options={"residual_on": "glide"})
