@@ -17,9 +17,12 @@ command under them), so the rule cannot collide or run a red light.
 
 :func:`behaviour_clone` rolls the rule out in the training environments of a partition and fits
 the actor's mean to its normalised action and the critic to the rule's discounted returns under
-the variant's reward: a warm start for PPO (``ecorust train --teacher anticipate``). PPO from a
-random start hardly leaves the human-like driving it starts from within a CPU budget (see
-``data/policies/README.md``); starting at a competent rule lets the PPO updates refine it.
+the variant's reward: a warm start for PPO (``ecorust train --teacher anticipate``). Measured
+(2026-12-13): 71k samples from about 5 environments cloned into 2×64 networks cut CO2 by −1.8 %
+on the held-out environments (the student drifts off the teacher's states), so the shipped
+policies use the other route, residual policies on the rule
+(:class:`ecorust.rl.env.EcoDrivingEnv` ``residual_on``), which start PPO at the rule itself
+(see ``data/policies/README.md``).
 
 The rule's settings were chosen on 20 *training* environments of partition 21 (600-step runs,
 seed 0): acceleration ``a_up`` 0.6–2 m/s², ``lead`` 0–4 s, ``headway`` 1.5–2 s, ``v_min`` 2–4 m/s
