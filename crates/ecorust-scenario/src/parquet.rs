@@ -537,6 +537,30 @@ impl ColumnEncoder {
         Ok(header.len() + body.len())
     }
 
+    /// Append a data page (v1) of `rows` values in `encoding`, definition and repetition levels
+    /// RLE; returns the uncompressed size including the header.
+    fn data_page(
+        &mut self,
+        bytes: &mut Vec<u8>,
+        body: &[u8],
+        rows: usize,
+        encoding: i32,
+    ) -> Result<usize, ScenarioError> {
+        self.page(
+            bytes,
+            body,
+            |thrift| {
+                thrift.begin_struct(5);
+                thrift.i32(1, rows as i32);
+                thrift.i32(2, encoding);
+                thrift.i32(3, ENCODING_RLE);
+                thrift.i32(4, ENCODING_RLE);
+                thrift.end_struct();
+            },
+            PAGE_DATA,
+        )
+    }
+
     fn delta_column(
         &mut self,
         value: impl Fn(usize) -> i64,
@@ -548,19 +572,7 @@ impl ColumnEncoder {
         definition_levels(None, rows, &mut body);
         delta_binary_packed(value, rows, int32, &mut body);
         let mut bytes = Vec::new();
-        let uncompressed = self.page(
-            &mut bytes,
-            &body,
-            |thrift| {
-                thrift.begin_struct(5);
-                thrift.i32(1, rows as i32);
-                thrift.i32(2, ENCODING_DELTA_BINARY_PACKED);
-                thrift.i32(3, ENCODING_RLE);
-                thrift.i32(4, ENCODING_RLE);
-                thrift.end_struct();
-            },
-            PAGE_DATA,
-        )?;
+        let uncompressed = self.data_page(&mut bytes, &body, rows, ENCODING_DELTA_BINARY_PACKED)?;
         Ok(EncodedColumn {
             bytes,
             data_page: 0,
@@ -704,19 +716,7 @@ impl ColumnEncoder {
         }
         body.extend_from_slice(&encoder.finish());
         self.remap = remap;
-        uncompressed += self.page(
-            &mut bytes,
-            &body,
-            |thrift| {
-                thrift.begin_struct(5);
-                thrift.i32(1, rows as i32);
-                thrift.i32(2, ENCODING_RLE_DICTIONARY);
-                thrift.i32(3, ENCODING_RLE);
-                thrift.i32(4, ENCODING_RLE);
-                thrift.end_struct();
-            },
-            PAGE_DATA,
-        )?;
+        uncompressed += self.data_page(&mut bytes, &body, rows, ENCODING_RLE_DICTIONARY)?;
         Ok(EncodedColumn {
             bytes,
             data_page,
@@ -840,18 +840,10 @@ impl<W: Write> ParquetWriter<W> {
         let derived = spec
             .derived
             .iter()
-            .map(|derived| {
-                let mut strides = vec![0usize; derived.dimensions.len()];
-                let mut stride = 1usize;
-                for (slot, &dimension) in derived.dimensions.iter().enumerate().rev() {
-                    strides[slot] = stride;
-                    stride *= spec.dimensions[dimension].level_count as usize;
-                }
-                CompiledDerived {
-                    dimensions: derived.dimensions.clone(),
-                    strides,
-                    values: Dictionary::Float64(derived.values.clone()),
-                }
+            .map(|derived| CompiledDerived {
+                dimensions: derived.dimensions.clone(),
+                strides: spec.derived_strides(derived),
+                values: Dictionary::Float64(derived.values.clone()),
             })
             .collect();
         // By default columns are encoded on up to 2 threads (the scenario table has ~15
@@ -1124,19 +1116,6 @@ mod tests {
 
     /// Decode the RLE / bit-packing hybrid (test oracle).
     fn decode_hybrid(mut bytes: &[u8], width: u32, count: usize) -> Vec<u32> {
-        fn read_varint(bytes: &mut &[u8]) -> u64 {
-            let mut value = 0u64;
-            let mut shift = 0;
-            loop {
-                let byte = bytes[0];
-                *bytes = &bytes[1..];
-                value |= u64::from(byte & 0x7F) << shift;
-                if byte < 0x80 {
-                    return value;
-                }
-                shift += 7;
-            }
-        }
         let mut out = Vec::new();
         while out.len() < count {
             let header = read_varint(&mut bytes);

@@ -351,6 +351,17 @@ impl TreeSpec {
         })
     }
 
+    /// Row-major strides of a derived table over its dimensions' level counts.
+    pub(crate) fn derived_strides(&self, derived: &Derived) -> Vec<usize> {
+        let mut strides = vec![0usize; derived.dimensions.len()];
+        let mut stride = 1usize;
+        for (slot, &dimension) in derived.dimensions.iter().enumerate().rev() {
+            strides[slot] = stride;
+            stride *= self.dimensions[dimension].level_count as usize;
+        }
+        strides
+    }
+
     /// Strides of the key code: row-major over the dynamic dimensions' full level counts.
     fn key_strides(&self) -> Result<Vec<(usize, u64)>, ScenarioError> {
         let mut strides: Vec<(usize, u64)> = Vec::new();
@@ -494,18 +505,10 @@ impl Enumerator {
         let derived = spec
             .derived
             .iter()
-            .map(|derived| {
-                let mut strides = vec![0usize; derived.dimensions.len()];
-                let mut stride = 1usize;
-                for (slot, &dimension) in derived.dimensions.iter().enumerate().rev() {
-                    strides[slot] = stride;
-                    stride *= spec.dimensions[dimension].level_count as usize;
-                }
-                CompiledDerived {
-                    dimensions: derived.dimensions.clone(),
-                    strides,
-                    values: derived.values.clone(),
-                }
+            .map(|derived| CompiledDerived {
+                dimensions: derived.dimensions.clone(),
+                strides: spec.derived_strides(derived),
+                values: derived.values.clone(),
             })
             .collect();
         let key_strides = spec.key_strides()?;

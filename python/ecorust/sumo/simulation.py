@@ -34,7 +34,7 @@ import operator
 import shutil
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -146,6 +146,16 @@ class RawOutputs:
     ssm_file: Path | None
     counters: dict[str, int]
     end_s: float
+
+
+def _acceleration_values(accelerations: np.ndarray | Mapping[str, float], ids: Sequence[str]) -> np.ndarray:
+    """Accelerations in the order of ``ids`` (a mapping may omit vehicles: ``NaN``, left to SUMO)."""
+    if isinstance(accelerations, Mapping):
+        return np.array([accelerations.get(vehicle_id, np.nan) for vehicle_id in ids], dtype=np.float64)
+    values = np.asarray(accelerations, dtype=np.float64).reshape(-1)
+    if len(values) != len(ids):
+        raise ConfigError(f"got {len(values)} accelerations for {len(ids)} controlled vehicles")
+    return values
 
 
 class Simulation:
@@ -644,12 +654,7 @@ class Simulation:
             self._apply_reference(accelerations)
             return
         ids = self._last
-        if isinstance(accelerations, Mapping):
-            values = np.array([accelerations.get(vehicle_id, np.nan) for vehicle_id in ids], dtype=np.float64)
-        else:
-            values = np.asarray(accelerations, dtype=np.float64).reshape(-1)
-            if len(values) != len(ids):
-                raise ConfigError(f"got {len(values)} accelerations for {len(ids)} controlled vehicles")
+        values = _acceleration_values(accelerations, ids)
         low, high = self.accel_bounds_mps2
         # Same rule and arithmetic as _apply_reference (documented there), in the kernel.
         commanded, targets, released, ambiguous = self._kernel.commands(values, low, high, self.scenario.step_s)
@@ -686,12 +691,7 @@ class Simulation:
         if self._last_reference is None:
             raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
         ids, speed, limit, lanes, role, signals, turn = self._last_reference
-        if isinstance(accelerations, Mapping):
-            values = np.array([accelerations.get(vehicle_id, np.nan) for vehicle_id in ids], dtype=np.float64)
-        else:
-            values = np.asarray(accelerations, dtype=np.float64).reshape(-1)
-            if len(values) != len(ids):
-                raise ConfigError(f"got {len(values)} accelerations for {len(ids)} controlled vehicles")
+        values = _acceleration_values(accelerations, ids)
         vehicle = self._sumo.vehicle
         low, high = self.accel_bounds_mps2
         dt = self.scenario.step_s
