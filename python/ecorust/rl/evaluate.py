@@ -124,20 +124,12 @@ def summarise_evaluation(frame: pl.DataFrame, baseline: str = "human") -> pl.Dat
 
 
 def _complete_vehicle_co2(result, suite) -> pl.DataFrame:
-    """``vehicle_id, leg, co2_g`` of the vehicles that crossed the modeled approaches inside the window."""
-    trajectories = result.trajectories
-    t_min, t_max = trajectories["t"].min(), trajectories["t"].max()
-    info = trajectories.group_by("vehicle_id").agg(
-        pl.col("t").min().alias("t0"), pl.col("t").max().alias("t1"),
-        pl.col("segment").first().alias("first"), pl.col("segment").last().alias("last"), pl.col("leg").first().alias("leg"),
-    )
-    complete = info.filter(
-        (pl.col("t0") > t_min + 1.0) & (pl.col("t1") < t_max - 1.0) & (pl.col("first") == "approach") & (pl.col("last") == "exit")
-    )
+    """``vehicle_id, leg, co2_g`` of the run's complete traversals (``result.vehicles["complete"]``)."""
+    complete = result.vehicles.filter(pl.col("complete")).select("vehicle_id", pl.col("origin").alias("leg"))
     columns = ["scenario_key", "vehicle_id", "t", "speed", "accel", "grade", "vehicle_class", "fuel", "model_year"]
-    scored = suite.score(trajectories.filter(pl.col("vehicle_id").is_in(complete["vehicle_id"].implode())).select(columns), by=["vehicle_id"])
-    co2 = next(c for c in scored.columns if c.startswith("co2"))
-    return complete.select("vehicle_id", "leg").join(scored.select("vehicle_id", pl.col(co2).alias("co2_g")), on="vehicle_id")
+    trajectories = result.trajectories.filter(pl.col("vehicle_id").is_in(complete["vehicle_id"].implode()))
+    scored = suite.score(trajectories.select(columns), by=["vehicle_id"])
+    return complete.join(scored.select("vehicle_id", "co2_g"), on="vehicle_id")
 
 
 def signal_free_bound(

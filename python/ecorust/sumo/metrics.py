@@ -83,7 +83,9 @@ class SimulationResult:
         SSM conflicts (``ego``, ``foe``, ``begin``, ``ttc_s``, ``drac_mps2``, ``pet_s``,
         ``max_speed_mps``, ``speed_difference_mps``); empty without safety.
     vehicles
-        The demand table joined with SUMO's trip info (``actual_depart_s``, ``arrival_s``).
+        The demand table joined with SUMO's trip info (``actual_depart_s``, ``arrival_s``), and
+        ``complete``: the vehicle traversed the modeled approaches entirely inside the window
+        (the vehicles behind ``travel_time_s``, ``delay_s``, ``stops`` and ``co2_g_per_vehicle``).
     """
 
     scenario_key: str
@@ -267,6 +269,7 @@ def build_result(
         (pl.col("first") > warmup) & (pl.col("first_segment") == "approach") & (pl.col("last") < end - dt - 1e-9)
         & (pl.col("last_segment") == "exit")
     )
+    vehicles_out = vehicles_out.with_columns(complete=pl.col("vehicle_id").is_in(complete["vehicle_id"].implode()))
 
     # Tuning objective: delay on approach + junction plus insertion delay.
     approach_delay = modeled.filter(pl.col("segment").is_in(["approach", "junction"])).select(
