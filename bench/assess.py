@@ -28,6 +28,7 @@ import argparse
 import os
 import tempfile
 import time
+import types
 
 import polars as pl
 
@@ -36,6 +37,7 @@ def _kind() -> pl.Expr:
     return (
         pl.when(pl.col("inflow_increase_pct") > 0).then(pl.lit("stress"))
         .when(pl.col("controller").str.starts_with("policy")).then(pl.lit("learned"))
+        .when(pl.col("controller").str.starts_with("plan")).then(pl.lit("plan"))
         .otherwise(pl.lit("model"))
         + pl.when(pl.col("safety_recorded").fill_null(False)).then(pl.lit("+safety")).otherwise(pl.lit(""))
     )
@@ -74,20 +76,23 @@ def run_once(args, index: int) -> dict:
     print(f"{'total':<22}{wall:>10.1f}")
     print(f"estimate printed {summary['estimated_s']:.0f} s; actual {wall:.0f} s; actual / estimate = "
           f"{wall / summary['estimated_s']:.2f}")
-    scale = (summary["profile_settings"]["warmup_steps"] + summary["profile_settings"]["horizon_steps"]) / 650
-    model = {
-        "model": profiles.START_CPU_S + scale * profiles.RUN_CPU_S["model"],
-        "learned": profiles.START_CPU_S + scale * profiles.RUN_CPU_S["learned"],
-        "model+safety": profiles.START_CPU_S + scale * (profiles.RUN_CPU_S["model"] + profiles.SAFETY_CPU_S),
-        "learned+safety": profiles.START_CPU_S + scale * (profiles.RUN_CPU_S["learned"] + profiles.SAFETY_CPU_S),
-        "stress": profiles.START_CPU_S + scale * profiles.RUN_CPU_S["model"],
-    }
-    per_kind = runs.with_columns(kind=_kind()).group_by("kind").agg(
-        runs=pl.len(), cpu_s=pl.col("cpu_s").mean(), sumo_s=pl.col("simulate_s").mean(), score_s=pl.col("score_s").mean()
+    settings = summary["profile_settings"]
+    shape = types.SimpleNamespace(warmup_steps=settings["warmup_steps"], horizon_steps=settings["horizon_steps"])
+    modelled = [
+        profiles.run_cost_s(shape, profiles.Run(
+            hour=row["hour"], controller=row["controller"], penetration=row["penetration"],
+            inflow_increase_pct=row["inflow_increase_pct"], replicate=0, score=True,
+            safety=bool(row["safety_recorded"]),
+        ))
+        for row in runs.select("hour", "controller", "penetration", "inflow_increase_pct", "safety_recorded").iter_rows(named=True)
+    ]
+    per_kind = runs.with_columns(kind=_kind(), modelled=pl.Series(modelled, dtype=pl.Float64)).group_by("kind").agg(
+        runs=pl.len(), cpu_s=pl.col("cpu_s").mean(), sumo_s=pl.col("simulate_s").mean(), score_s=pl.col("score_s").mean(),
+        model=pl.col("modelled").mean(),
     ).sort("kind")
     print(f"{'run kind':<16}{'runs':>6}{'CPU s/run':>11}{'cost model':>12}")
     for row in per_kind.iter_rows(named=True):
-        print(f"{row['kind']:<16}{row['runs']:>6}{row['cpu_s']:>11.2f}{model.get(row['kind'], float('nan')):>12.2f}")
+        print(f"{row['kind']:<16}{row['runs']:>6}{row['cpu_s']:>11.2f}{row['model']:>12.2f}")
     print(f"worker CPU total {runs['cpu_s'].sum():.0f} s; {scenarios / wall:.2f} scenarios/s vs "
           f"{scenarios / naive_s:.2f} for re-simulating every scenario ({naive_s / wall:.1f}×)")
     curve = pl.DataFrame(summary["adoption_curve"])

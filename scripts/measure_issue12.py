@@ -13,6 +13,9 @@ resamples, seeded) — is printed and written to ``OUT/summary.csv``.
 Usage::
 
     .venv/bin/python scripts/measure_issue12.py --intersections 0,4,8 --seeds 3 --horizon 600 --out /tmp/m12
+
+``--optimum`` adds the per-vehicle optimum of every human run (:mod:`ecorust.control.optimum`);
+``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from ecorust.control.optimum import per_vehicle_optimum
 from ecorust.emissions import load_suite
 from ecorust.sumo import dataset_scenario, run_many
 from ecorust.sumo.ceiling import ceiling_table, held_green_scenarios
@@ -33,13 +37,14 @@ SUITES = ("neuralmoves", "study", "hbefa4")
 
 
 def measure_intersection(intersection: str, seeds: list[int], horizon: int, adoption: list[float], controllers: list[str],
-                         idm: str | None, workers: int, suites) -> tuple[pl.DataFrame, pl.DataFrame]:
+                         idm: str | None, workers: int, suites, ceiling: bool = True,
+                         optimum: bool = False) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
     base = dataset_scenario("salt-lake-city", intersection, penetration=1.0, horizon_steps=horizon, idm_source=idm)
     tasks = [(base, "human", seed) for seed in seeds]
     for level in adoption:
         scenario = dataset_scenario("salt-lake-city", intersection, penetration=level, horizon_steps=horizon, idm_source=idm)
         tasks += [(scenario, controller, seed) for controller in controllers for seed in seeds]
-    held = held_green_scenarios(base)
+    held = held_green_scenarios(base) if ceiling else []
     first_held = len(tasks)
     tasks += [(variant, "human", seed) for seed in seeds for _, variant in held]
     results = run_many(tasks, workers=workers, safety=False, score_emissions=False)
@@ -51,14 +56,23 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
         for result in results[:first_held]
     ])
     runs = runs.join(metrics, on=["scenario_key", "controller", "seed"], how="left")
+    optima = []
+    if optimum:
+        for result in results[: len(seeds)]:
+            for suite in suites:
+                frame = per_vehicle_optimum(result, suite) if not result.failed else pl.DataFrame()
+                if frame.height:
+                    optima.append(frame.with_columns(suite=pl.lit(suite.name), seed=pl.lit(int(result.seed)),
+                                                     intersection=pl.lit(intersection)))
+    optima_frame = pl.concat(optima, how="diagonal_relaxed") if optima else pl.DataFrame()
     ceilings = []
-    for position, seed in enumerate(seeds):
+    for position, seed in enumerate(seeds if held else []):
         chunk = results[first_held + position * len(held): first_held + (position + 1) * len(held)]
         if results[position].failed or any(result.failed for result in chunk):
             continue
         table = ceiling_table(results[position], [(group, result) for (group, _), result in zip(held, chunk)], suites)
         ceilings.append(table.with_columns(pl.lit(int(seed)).alias("seed"), pl.lit(intersection).alias("intersection")))
-    return runs, (pl.concat(ceilings) if ceilings else pl.DataFrame())
+    return runs, (pl.concat(ceilings) if ceilings else pl.DataFrame()), optima_frame
 
 
 def bootstrap_ratio(numerator: dict, denominator: dict, rng: np.random.Generator, draws: int = 2000) -> tuple[float, float, float]:
@@ -72,7 +86,7 @@ def bootstrap_ratio(numerator: dict, denominator: dict, rng: np.random.Generator
     return float(point), float(np.percentile(values, 2.5)), float(np.percentile(values, 97.5))
 
 
-def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12) -> pl.DataFrame:
+def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima: pl.DataFrame | None = None) -> pl.DataFrame:
     rng = np.random.default_rng(seed)
     rows = []
     runs = runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
@@ -98,6 +112,18 @@ def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12) -> pl.
             rows.append({"suite": suite, "controller": "ceiling (held green)", "adoption": None, "e_pct": point, "low": low,
                          "high": high, "intersections": len(free), "runs": ceiling.height,
                          "g_per_vehicle": float(ceiling["free_g_per_vehicle"].mean())})
+        if optima is not None and optima.height:
+            # The per-vehicle optimum: Σ saved grams / Σ whole-traversal grams (ecorust.control.optimum),
+            # bootstrap over intersections, as E.
+            mine_optima = optima.filter(pl.col("suite") == suite)
+            total = {key: part["human_total_g"].to_numpy() for (key,), part in mine_optima.group_by("intersection")}
+            for label, column in (("per-vehicle optimum (DP)", "optimum_g"), ("per-vehicle optimum (best known)", "best_g")):
+                after = {key: (part["human_total_g"] - part["human_g"] + part[column]).to_numpy()
+                         for (key,), part in mine_optima.group_by("intersection")}
+                point, low, high = bootstrap_ratio(after, total, rng)
+                rows.append({"suite": suite, "controller": label, "adoption": None, "e_pct": point, "low": low, "high": high,
+                             "intersections": len(total), "runs": int(mine_optima["seed"].n_unique()) * len(total),
+                             "g_per_vehicle": None})
     return pl.DataFrame(rows)
 
 
@@ -111,6 +137,9 @@ def main() -> None:
     parser.add_argument("--idm", default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--suites", default=",".join(SUITES))
+    parser.add_argument("--no-ceiling", action="store_true", help="skip the held-green runs")
+    parser.add_argument("--optimum", action="store_true",
+                        help="also the per-vehicle optimum of every human run (ecorust.control.optimum) → optimum.parquet")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--combine", default=None, metavar="DIR,DIR",
                         help="only summarise the runs.parquet/ceilings.parquet of earlier --out folders into --out")
@@ -119,18 +148,26 @@ def main() -> None:
     if args.combine:
         folders = [Path(item) for item in args.combine.split(",")]
         runs = pl.concat([pl.read_parquet(folder / "runs.parquet") for folder in folders], how="diagonal_relaxed")
-        ceilings = pl.concat([pl.read_parquet(folder / "ceilings.parquet") for folder in folders])
-        report(runs, ceilings, args.out, runs["suite"][0])
+        held = [pl.read_parquet(folder / "ceilings.parquet") for folder in folders if (folder / "ceilings.parquet").exists()]
+        ceilings = pl.concat(held) if held else pl.DataFrame()
+        optima = [pl.read_parquet(folder / "optimum.parquet") for folder in folders if (folder / "optimum.parquet").exists()]
+        report(runs, ceilings, args.out, runs["suite"][0], pl.concat(optima, how="diagonal_relaxed") if optima else None)
         return
     names = args.suites.split(",")
     suites = [load_suite(name) for name in names]
     seeds = list(range(args.seeds))
-    all_runs, all_ceilings = [], []
+    all_runs, all_ceilings, all_optima = [], [], []
     started = time.time()
     for intersection in args.intersections.split(","):
         tick = time.time()
-        runs, ceilings = measure_intersection(intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",")],
-                                              args.controllers.split(","), args.idm, args.workers, suites)
+        runs, ceilings, optima = measure_intersection(
+            intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",") if x],
+            [c for c in args.controllers.split(",") if c], args.idm, args.workers, suites,
+            ceiling=not args.no_ceiling, optimum=args.optimum,
+        )
+        if optima.height:
+            all_optima.append(optima)
+            pl.concat(all_optima, how="diagonal_relaxed").write_parquet(args.out / "optimum.parquet")
         all_runs.append(runs)
         if ceilings.height:
             all_ceilings.append(ceilings)
@@ -140,12 +177,12 @@ def main() -> None:
         print(f"intersection {intersection}: {time.time() - tick:.0f} s (total {time.time() - started:.0f} s)", flush=True)
     runs = pl.concat(all_runs, how="diagonal_relaxed")
     ceilings = pl.concat(all_ceilings) if all_ceilings else pl.DataFrame()
-    report(runs, ceilings, args.out, names[0])
+    report(runs, ceilings, args.out, names[0], pl.concat(all_optima, how="diagonal_relaxed") if all_optima else None)
 
 
-def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: str) -> None:
+def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: str, optima: pl.DataFrame | None = None) -> None:
     """Print and write the summary, the backlog counts, and E without the flagged runs."""
-    summary = summarise(runs, ceilings)
+    summary = summarise(runs, ceilings, optima=optima)
     summary.write_csv(out / "summary.csv")
     flagged = runs.filter(pl.col("suite") == first_suite)
     print(f"runs flagged for insertion backlog (> 5 %): {int(flagged['backlog_flagged'].sum())} of {flagged.height}; "
@@ -154,7 +191,10 @@ def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: s
     bad = runs.filter((pl.col("controller") == "human") & (pl.col("backlog_flagged") == 1.0)).select("intersection", "seed").unique()
     clean = runs.join(bad, on=["intersection", "seed"], how="anti")
     clean_ceilings = ceilings.join(bad, on=["intersection", "seed"], how="anti") if ceilings.height else ceilings
-    unflagged = summarise(clean, clean_ceilings)
+    clean_optima = (optima.with_columns(pl.col("seed").cast(pl.Int64)).join(
+        bad.with_columns(pl.col("seed").cast(pl.Int64)), on=["intersection", "seed"], how="anti")
+        if optima is not None and optima.height else optima)
+    unflagged = summarise(clean, clean_ceilings, optima=clean_optima)
     unflagged.write_csv(out / "summary_unflagged.csv")
     with pl.Config(tbl_rows=100, tbl_cols=20):
         print(summary)

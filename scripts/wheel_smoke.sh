@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # CI step (issue 16 "Installs anywhere"): build the wheel, install it non-editable with the core
 # dependencies only (no extras, so no torch) into a temporary virtual environment, and run
-# `ecorust assess --profile smoke` (embedded sample city) and a short `ecorust simulate` on the
-# embedded real city salt-lake-city from a temporary directory, where neither the checkout nor
+# `ecorust assess --profile smoke` (the default dataset: the embedded real city salt-lake-city)
+# and a short `ecorust simulate` on it from a temporary directory, where neither the checkout nor
 # ../shared can be reached. Prints the time of each phase and the size of the core install.
 #
 # The core dependencies' wheels are kept in a wheelhouse (default ~/.cache/ecorust/wheelhouse,
@@ -55,7 +55,8 @@ cd "$work/run"
 env -u ECORUST_INTERSECTIONZOO -u ECORUST_DATA_DIR -u ECORUST_POLICIES \
     "$work/venv/bin/ecorust" assess --profile smoke --output out >assess.log 2>&1 || { tail -40 assess.log; exit 1; }
 test -s out/report.html || { echo "wheel-smoke: no out/report.html" >&2; exit 1; }
-grep -q "synthetic intersections" assess.log || { tail -20 assess.log; echo "wheel-smoke: the report does not say the city is synthetic" >&2; exit 1; }
+"$work/venv/bin/python" -c "import json, sys; sys.exit(json.load(open('out/summary.json')).get('dataset_origin') != 'real')" \
+    || { tail -20 assess.log; echo "wheel-smoke: out/summary.json does not say the default city is real" >&2; exit 1; }
 phase "ecorust assess --profile smoke"
 env -u ECORUST_INTERSECTIONZOO -u ECORUST_DATA_DIR -u ECORUST_POLICIES \
     "$work/venv/bin/ecorust" simulate --dataset salt-lake-city --intersection 2 --controller glosa \

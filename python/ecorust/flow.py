@@ -54,6 +54,7 @@ import polars as pl
 
 from ecorust.conventions import OFF_PEAK_SHARE, PEAK_SHARE
 from ecorust.exceptions import ConfigError, DataError
+from ecorust.tables import read_table, require_columns
 
 __all__ = [
     "DEFAULT_OFFPEAK_SHARE",
@@ -322,12 +323,10 @@ def _check_options(
 def _check_edges(edges: pl.DataFrame) -> pl.DataFrame:
     if not isinstance(edges, pl.DataFrame):
         raise DataError(f"edges must be a polars DataFrame, got {type(edges).__name__}")
-    missing = [name for name in ("edge_id", "from_node", "to_node") if name not in edges.columns]
-    if missing:
-        raise DataError(
-            f"the edge table lacks column(s) {', '.join(f'`{m}`' for m in missing)}; required: "
-            "`edge_id`, `from_node`, `to_node` (optional `lanes`, `road_class`, `aadt`, `prior_aadt`)"
-        )
+    require_columns(
+        edges, ("edge_id", "from_node", "to_node"), "the edge table",
+        note=" (optional `lanes`, `road_class`, `aadt`, `prior_aadt`)",
+    )
     if edges.height == 0:
         raise DataError("the road graph is empty: the edge table has no rows")
     table = edges.with_columns(pl.col("edge_id", "from_node", "to_node").cast(pl.String))
@@ -409,9 +408,7 @@ def _observations(table: pl.DataFrame, counts: pl.DataFrame | None) -> np.ndarra
 
     if not isinstance(counts, pl.DataFrame):
         raise DataError(f"counts must be a polars DataFrame, got {type(counts).__name__}")
-    missing = [name for name in ("edge_id", "aadt") if name not in counts.columns]
-    if missing:
-        raise DataError(f"the count table lacks column(s) {', '.join(f'`{m}`' for m in missing)}; required: `edge_id`, `aadt`")
+    require_columns(counts, ("edge_id", "aadt"), "the count table")
     if "aadt" in table.columns:
         log.info("a count table was given: the edge table's `aadt` column is ignored")
     count_ids = counts["edge_id"].cast(pl.String)
@@ -580,22 +577,12 @@ def _node_table(node_ids: list[str], raw: dict[str, Any]) -> pl.DataFrame:
 # --- files ------------------------------------------------------------------------------------
 
 
+#: Id columns read as strings from CSV (a leading zero or a `-` in a SUMO id must survive).
+_ID_COLUMNS = {name: pl.String for name in ("edge_id", "from_node", "to_node", "node_id")}
+
+
 def _read_table(path: Path, what: str) -> pl.DataFrame:
-    if path.is_dir():
-        raise DataError(f"{what} file `{path}` is a directory; give a file")
-    if not path.is_file():
-        raise DataError(f"{what} file `{path}` does not exist")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".parquet":
-            return pl.read_parquet(path)
-        if suffix in (".csv", ".txt"):
-            # Ids stay strings (a leading zero or a `-` in a SUMO id must survive).
-            ids = {name: pl.String for name in ("edge_id", "from_node", "to_node", "node_id")}
-            return pl.read_csv(path, infer_schema_length=10000, schema_overrides=ids)
-    except (pl.exceptions.PolarsError, OSError) as error:
-        raise DataError(f"cannot read {what} file `{path}`: {error}") from error
-    raise DataError(f"{what} file `{path}` must be .csv or .parquet")
+    return read_table(path, what, schema_overrides=_ID_COLUMNS)
 
 
 def read_network(path: str | Path) -> tuple[pl.DataFrame, list[str] | None]:
@@ -626,7 +613,7 @@ def read_network(path: str | Path) -> tuple[pl.DataFrame, list[str] | None]:
         return _read_sumo_network(path)
     if name.endswith((".osm", ".osm.xml", ".osm.gz", ".osm.xml.gz")):
         return _read_osm(path)
-    return _read_table(path, "network"), None
+    return _read_table(path, "road graph"), None
 
 
 def read_counts(path: str | Path) -> pl.DataFrame:
@@ -637,7 +624,7 @@ def read_counts(path: str | Path) -> pl.DataFrame:
     DataError
         A missing or unreadable file.
     """
-    return _read_table(Path(path), "counts")
+    return _read_table(Path(path), "count table")
 
 
 def read_boundary_nodes(path: str | Path) -> list[str]:
@@ -651,14 +638,13 @@ def read_boundary_nodes(path: str | Path) -> list[str]:
     """
     path = Path(path)
     if path.suffix.lower() in (".csv", ".parquet"):
-        table = _read_table(path, "boundary-node")
-        if "node_id" not in table.columns:
-            raise DataError(f"boundary-node file `{path}` lacks column `node_id`")
+        table = _read_table(path, "boundary-node file")
+        require_columns(table, ["node_id"], "boundary-node file", path)
         return table["node_id"].cast(pl.String).drop_nulls().to_list()
-    if not path.is_file():
-        raise DataError(f"boundary-node file `{path}` does not exist")
     if path.is_dir():
         raise DataError(f"boundary-node file `{path}` is a directory; give a file")
+    if not path.is_file():
+        raise DataError(f"boundary-node file `{path}` does not exist")
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as error:
@@ -666,7 +652,7 @@ def read_boundary_nodes(path: str | Path) -> list[str]:
             f"boundary-node file `{path}` is not UTF-8 text (byte {error.start}: {error.reason}); save it as UTF-8"
         ) from None
     except OSError as error:
-        raise DataError(f"cannot read boundary-node file `{path}`: {error.strerror or error}") from None
+        raise DataError(f"boundary-node file `{path}` cannot be read: {error.strerror or error}") from None
     lines = (line.strip() for line in text.splitlines())
     return [line for line in lines if line and not line.startswith("#")]
 

@@ -5,7 +5,8 @@
 //! fills a [`StepState`], builds the 41-feature observation matrix of the controlled vehicles
 //! ([`build_observations`]) and turns the controller's accelerations into target speeds and
 //! lane-change hand-overs ([`commands`]). Everything follows the numpy reference
-//! (`ecorust.control.observation.ObservationBuilder` and `Simulation`'s state reading) operation
+//! (`ecorust.control.observation.ObservationBuilder` and the numpy state reading of the test
+//! oracle `tests/unit/sumo/reference_simulation.py`) operation
 //! for operation, in the same floating-point order, so the results are bit-identical (tested in
 //! Python against recorded runs). The kernel exists because at ~70 vehicles per step numpy's
 //! per-call overhead, not arithmetic, was the cost of the control loop (issue 5).
@@ -13,7 +14,7 @@
 pub mod error;
 pub mod plan;
 
-pub use error::ControlError;
+pub use error::{check_rows, check_shape, ControlError};
 
 use std::cmp::Ordering;
 
@@ -91,6 +92,45 @@ pub struct Timer {
 }
 
 impl Timer {
+    /// Check that the tables fit together: each of `codes`, `time_left_s`, `to_green_1_s`,
+    /// `to_green_2_s` holds `grid_size × links` values (or none: no signal program),
+    /// `green_share` one per link, and the grid has a positive resolution.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        if self.codes.is_empty() {
+            return Ok(());
+        }
+        let cells = self.grid_size * self.links;
+        for (parameter, size) in [
+            ("codes", self.codes.len()),
+            ("time_left_s", self.time_left_s.len()),
+            ("to_green_1_s", self.to_green_1_s.len()),
+            ("to_green_2_s", self.to_green_2_s.len()),
+        ] {
+            check_rows(parameter, size, "`grid_size × links`", cells)?;
+        }
+        check_rows(
+            "green_share",
+            self.green_share.len(),
+            "the signal program's links",
+            self.links,
+        )?;
+        if !(self.resolution_s > 0.0 && self.resolution_s.is_finite()) {
+            return Err(ControlError::Setting {
+                parameter: "resolution_s",
+                allowed: "a positive number of seconds",
+                value: self.resolution_s,
+            });
+        }
+        if !(self.cycle_s >= 0.0 && self.cycle_s.is_finite()) {
+            return Err(ControlError::Setting {
+                parameter: "cycle_s",
+                allowed: "a finite number of seconds ≥ 0",
+                value: self.cycle_s,
+            });
+        }
+        Ok(())
+    }
+
     /// `SignalTimer.row`: `int(round(position / resolution)) % grid_size` (ties to even).
     pub fn row(&self, cycle_position_s: f64) -> usize {
         let rounded = (cycle_position_s / self.resolution_s).round_ties_even() as i64;
@@ -134,14 +174,30 @@ pub struct Controlled<'a> {
 
 /// `ObservationBuilder.build`: the `(controlled, OBSERVATION_SIZE)` matrix, row-major; computed
 /// in f64 and rounded to f32 at the end, as numpy's `astype(np.float32)`.
+///
+/// `timer` must have passed [`Timer::validate`]. Errors: per-vehicle inputs of unequal length,
+/// a position outside `state`, a signal link outside the program, a role outside 0–2.
 pub fn build_observations(
     state: &StepState,
     controlled: &Controlled<'_>,
     cycle_position_s: f64,
     timer: &Timer,
     penetration: f64,
-) -> Result<Vec<f32>, String> {
+) -> Result<Vec<f32>, ControlError> {
     let count = controlled.positions.len();
+    for (parameter, rows) in [
+        ("link", controlled.link.len()),
+        ("turn", controlled.turn.len()),
+        ("approach_length_m", controlled.approach_length_m.len()),
+    ] {
+        check_rows(parameter, rows, "`positions`", count)?;
+    }
+    if let Some(&position) = controlled.positions.iter().find(|&&p| p >= state.len()) {
+        return Err(ControlError::Data(format!(
+            "controlled position `{position}` is outside the {} vehicles of the step state",
+            state.len()
+        )));
+    }
     let mut out = Vec::with_capacity(count * OBSERVATION_SIZE);
     if count == 0 {
         return Ok(out);
@@ -169,10 +225,10 @@ pub fn build_observations(
             Some(grid_row) => {
                 let safe_link = usize::try_from(link).unwrap_or(0);
                 if safe_link >= timer.links {
-                    return Err(format!(
-                        "signal link `{link}` is outside the program's {} links",
-                        timer.links
-                    ));
+                    return Err(ControlError::SignalLink {
+                        link,
+                        links: timer.links,
+                    });
                 }
                 let cell = grid_row * timer.links + safe_link;
                 let known = link >= 0 && role == ROLE_APPROACH;
@@ -197,12 +253,12 @@ pub fn build_observations(
                 0
             }
         };
-        o[one_hot(2, code, 3)?] = 1.0;
-        o[one_hot(8, role, 3)?] = 1.0;
+        o[one_hot("signal state", 2, code, 3)?] = 1.0;
+        o[one_hot("role", 8, role, 3)?] = 1.0;
         let lanes = state.lane_count[ego];
         let lane_index = state.lane_index[ego];
         o[11] = lane_index as f64 / (lanes - 1).max(1) as f64;
-        o[one_hot(12, controlled.turn[row].clamp(0, 2), 3)?] = 1.0;
+        o[one_hot("turn", 12, controlled.turn[row].clamp(0, 2), 3)?] = 1.0;
         neighbours.features(state, ego, limit, o);
         o[33] = f64::from(u8::from(lane_index + 1 < lanes));
         o[34] = f64::from(u8::from(lane_index > 0));
@@ -220,17 +276,23 @@ pub fn build_observations(
     Ok(out)
 }
 
-/// Column of a one-hot feature group starting at `first` with `size` members.
-pub fn one_hot(first: usize, value: i64, size: usize) -> Result<usize, String> {
+/// Column of a one-hot feature group (of the quantity `parameter`) starting at `first` with
+/// `size` members.
+pub fn one_hot(
+    parameter: &'static str,
+    first: usize,
+    value: i64,
+    size: usize,
+) -> Result<usize, ControlError> {
     usize::try_from(value)
         .ok()
         .filter(|&v| v < size)
         .map(|v| first + v)
-        .ok_or_else(|| {
-            format!(
-                "one-hot value `{value}` at column {first} is outside 0–{}",
-                size - 1
-            )
+        .ok_or(ControlError::OneHot {
+            parameter,
+            value,
+            column: first,
+            max: size.saturating_sub(1),
         })
 }
 
@@ -348,14 +410,27 @@ type Commands = (Vec<f64>, Vec<bool>, Vec<(usize, i32)>);
 /// is released to SUMO (no finite acceleration, or LC2013's blinker shows a lane-change wish),
 /// and the positions whose blinker points toward their own turn with the blinker's direction
 /// (+1 left, −1 right): those need SUMO's lane-change state to decide.
+///
+/// Errors: `accelerations` not one per vehicle of `last`, or `last`'s columns of unequal length.
 pub fn commands(
     last: &LastControlled,
     accelerations: &[f64],
     low: f64,
     high: f64,
     step_s: f64,
-) -> Commands {
+) -> Result<Commands, ControlError> {
     let count = accelerations.len();
+    let vehicles = "the controlled vehicles of the last observation";
+    for (parameter, rows) in [
+        ("accelerations", count),
+        ("speed_limit_mps", last.speed_limit_mps.len()),
+        ("lane_count", last.lane_count.len()),
+        ("role", last.role.len()),
+        ("signals", last.signals.len()),
+        ("turn", last.turn.len()),
+    ] {
+        check_rows(parameter, rows, vehicles, last.speed_mps.len())?;
+    }
     let mut targets = Vec::with_capacity(count);
     let mut release = Vec::with_capacity(count);
     let mut ambiguous = Vec::new();
@@ -376,7 +451,7 @@ pub fn commands(
         }
         release.push(!finite || (changeable && !turn_side));
     }
-    (targets, release, ambiguous)
+    Ok((targets, release, ambiguous))
 }
 
 #[cfg(test)]
@@ -435,10 +510,87 @@ mod tests {
             turn: vec![1, 1, TURN_LEFT],
         };
         let (targets, release, ambiguous) =
-            commands(&last, &[-10.0, 5.0, f64::NAN], -3.0, 2.0, 0.5);
+            commands(&last, &[-10.0, 5.0, f64::NAN], -3.0, 2.0, 0.5).unwrap_or_default();
         assert_eq!(targets[..2], [3.5, 13.9]);
         assert_eq!(release, [false, false, true]);
         assert!(ambiguous.is_empty()); // a released vehicle needs no lane-change query
+        let error = commands(&last, &[0.0; 2], -3.0, 2.0, 0.5).map_err(|error| error.to_string());
+        assert_eq!(
+            error,
+            Err(
+                "`accelerations` has 2 rows, the controlled vehicles of the last observation has 3"
+                    .to_string()
+            )
+        );
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors_naming_the_parameter() {
+        let state = state(&[0, 0], &[50.0, 80.0], &[5.0, 10.0]);
+        let positions = [0];
+        let mut controlled = Controlled {
+            positions: &positions,
+            link: &[3],
+            turn: &[1],
+            approach_length_m: &[200.0],
+        };
+        let timer = Timer {
+            links: 2,
+            grid_size: 2,
+            resolution_s: 0.5,
+            cycle_s: 1.0,
+            codes: vec![0; 4],
+            time_left_s: vec![1.0; 4],
+            to_green_1_s: vec![0.0; 4],
+            to_green_2_s: vec![1.0; 4],
+            green_share: vec![0.5; 2],
+        };
+        assert_eq!(timer.validate(), Ok(()));
+        assert_eq!(
+            build_observations(&state, &controlled, 0.0, &timer, 1.0),
+            Err(ControlError::SignalLink { link: 3, links: 2 })
+        );
+        controlled.link = &[0, 1];
+        assert_eq!(
+            build_observations(&state, &controlled, 0.0, &timer, 1.0),
+            Err(ControlError::Length {
+                parameter: "link",
+                rows: 2,
+                reference: "`positions`",
+                expected: 1
+            })
+        );
+        let mut bad_state = state.clone();
+        bad_state.role[0] = 5;
+        controlled.link = &[-1];
+        let error = build_observations(&bad_state, &controlled, 0.0, &timer, 1.0)
+            .map_err(|error| error.to_string());
+        assert_eq!(
+            error,
+            Err("`role` value `5` (observation column 8) is outside 0–2".to_string())
+        );
+        let short = Timer {
+            time_left_s: vec![1.0; 3],
+            ..timer.clone()
+        };
+        assert!(matches!(
+            short.validate(),
+            Err(ControlError::Length {
+                parameter: "time_left_s",
+                ..
+            })
+        ));
+        let no_grid = Timer {
+            resolution_s: 0.0,
+            ..timer
+        };
+        assert!(matches!(
+            no_grid.validate(),
+            Err(ControlError::Setting {
+                parameter: "resolution_s",
+                ..
+            })
+        ));
     }
 
     #[test]

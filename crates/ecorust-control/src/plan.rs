@@ -31,6 +31,10 @@ use rayon::prelude::*;
 
 const INF: f64 = f64::INFINITY;
 
+/// Most time bins per layer of the timed DP ([`timed`]).
+const MAX_TIME_BINS: f64 = 48.0;
+
+
 /// CO2 rates (g/s) of one vehicle model at one emission condition on a regular (speed, accel)
 /// grid: row-major `values[speed_index * accels + accel_index]`; bilinear in between, clamped
 /// at the edges.
@@ -94,6 +98,20 @@ impl RateTable {
             + fx * ((1.0 - fy) * at(i + 1, j) + fy * at(i + 1, j + 1))
     }
 
+    /// Lowest rate of a moving vehicle (speeds above 0) within the acceleration bounds.
+    pub fn min_rate(&self, accel_min: f64, accel_max: f64) -> f64 {
+        let mut low = INF;
+        for i in 1..self.speeds {
+            for j in 0..self.accels {
+                let a = self.accel_min + j as f64 * self.accel_step;
+                if a >= accel_min - 1e-9 && a <= accel_max + 1e-9 {
+                    low = low.min(self.values[i * self.accels + j]);
+                }
+            }
+        }
+        if low.is_finite() { low } else { 0.0 }
+    }
+
     /// Largest rate of the table (scales the bisection bracket).
     pub fn max_rate(&self) -> f64 {
         self.values.iter().copied().fold(0.0, f64::max)
@@ -126,6 +144,9 @@ pub struct PlanSettings {
     pub allow_stop: bool,
     /// Speed tracking time constant of [`Plan::command`] (s).
     pub tau_s: f64,
+    /// Longest time (s) a plan is kept while its inputs still hold ([`plan_holds`]); 0: a plan
+    /// is replaced at every re-plan.
+    pub hold_s: f64,
 }
 
 impl Default for PlanSettings {
@@ -143,6 +164,7 @@ impl Default for PlanSettings {
             slack_s: 20.0,
             allow_stop: true,
             tau_s: 1.0,
+            hold_s: 6.0,
         }
     }
 }
@@ -161,7 +183,9 @@ impl PlanSettings {
             && self.time_value_g_per_s >= 0.0
             && self.tau_s > 0.0
             && self.time_step_s > 0.0
-            && self.slack_s >= 0.0;
+            && self.slack_s >= 0.0
+            && self.hold_s >= 0.0
+            && self.hold_s.is_finite();
         if ok {
             Ok(())
         } else {
@@ -238,8 +262,26 @@ impl Plan {
                 return settings.accel_min;
             }
         }
+        match self.stage_at(distance_m) {
+            Some((a, planned)) => clampa(a + (planned - speed_mps) / settings.tau_s),
+            None => clampa((limit - speed_mps) / settings.tau_s),
+        }
+    }
+
+    /// Planned speed (m/s) at `distance_m` before the stop line (the last node's past the plan).
+    pub fn speed_at(&self, distance_m: f64) -> f64 {
+        match self.stage_at(distance_m) {
+            Some((_, planned)) => planned,
+            None => self.speed_mps.last().copied().unwrap_or(0.0),
+        }
+    }
+
+    /// The acceleration of the stage holding `distance_m` (constant over the stage) and the
+    /// planned speed there; `None` past the last node (or for a plan of fewer than 2 nodes).
+    fn stage_at(&self, distance_m: f64) -> Option<(f64, f64)> {
+        let n = self.distance_m.len();
         if n < 2 || distance_m <= self.distance_m[n - 1] {
-            return clampa((limit - speed_mps) / settings.tau_s);
+            return None;
         }
         // Stage k: distance_m[k] >= distance > distance_m[k + 1].
         let mut k = 0;
@@ -250,9 +292,25 @@ impl Plan {
         let (v0, v1) = (self.speed_mps[k], self.speed_mps[k + 1]);
         let a = if length > 0.0 { (v1 * v1 - v0 * v0) / (2.0 * length) } else { 0.0 };
         let along = (self.distance_m[k] - distance_m).clamp(0.0, length);
-        let planned = (v0 * v0 + 2.0 * a * along).max(0.0).sqrt();
-        clampa(a + (planned - speed_mps) / settings.tau_s)
+        Some((a, (v0 * v0 + 2.0 * a * along).max(0.0).sqrt()))
     }
+}
+
+/// Whether `plan`, made at `made_s` from `old`, still holds at `now_s` for the vehicle's new
+/// input `new`, so that re-planning would reproduce it up to the grid: the plan is younger
+/// than `hold_s`; the arrival window (in absolute time) and the release from a stop moved by
+/// less than `time_step_s`; the place to stop by less than a metre; the speed cap at the line by
+/// less than one speed step; and the vehicle is within one speed step of its planned speed.
+pub fn plan_holds(plan: &Plan, old: &PlanInput, made_s: f64, new: &PlanInput, now_s: f64, s: &PlanSettings) -> bool {
+    let close = |a: f64, b: f64, tolerance: f64| (a.is_infinite() && b.is_infinite() && a == b) || (a - b).abs() <= tolerance;
+    now_s - made_s < s.hold_s
+        && old.table == new.table
+        && close(old.earliest_s + made_s, new.earliest_s + now_s, s.time_step_s)
+        && close(old.latest_s + made_s, new.latest_s + now_s, s.time_step_s)
+        && close(old.release_s + made_s, new.release_s + now_s, s.time_step_s)
+        && close(old.stop_distance_m, new.stop_distance_m, 1.0)
+        && close(old.arrival_speed_cap_mps, new.arrival_speed_cap_mps, s.speed_step)
+        && close(plan.speed_at(new.distance_m), new.speed_mps, s.speed_step)
 }
 
 /// Transition costs over one stage length: `(co2 g, duration s)` from every grid speed to
@@ -392,12 +450,26 @@ fn timed(
     latest: f64,
     limit: f64,
     s: &PlanSettings,
+    prune: Option<(f64, &[f64], f64, f64)>,
 ) -> Option<Path> {
     if !latest.is_finite() || latest < earliest {
         return None;
     }
     let n = terminal.len();
-    let step = s.time_step_s;
+    // Branch and bound: a label whose CO2 so far plus a lower bound of the rest (layer-major,
+    // `n` per layer) reaches `bound` cannot give a profile cheaper than the alternative.
+    // The rest also takes at least until the window opens, at no less than the lowest rate of a
+    // moving vehicle (`floor`, g/s), and ends with a departure of at least `min_departure` g.
+    let (bound, lower, floor, min_departure) = prune.unwrap_or((INF, &[], 0.0, 0.0));
+    let hopeless = |layer: usize, b: usize, c: f64, t: f64| {
+        bound.is_finite() && c + lower[layer * n + b].max(floor * (earliest - t) + min_departure) >= bound
+    };
+    // Bins of `time_step_s`, widened for far-off windows so that a layer has at most
+    // `MAX_TIME_BINS` (a crossing 100 s away is planned to 2.5 s; re-planning refines it as the
+    // vehicle approaches; windows within about 50 s keep the 1-s bins).
+    let span = latest - stages as f64 * ds / limit;
+    let step = s.time_step_s.max(span / MAX_TIME_BINS);
+    let inverse = 1.0 / step;
     // Feasible time bins of node i (1..=stages): no earlier than at the speed limit all the
     // way, no later than leaves the rest at the speed limit before `latest`.
     let remaining = |node: usize| (stages - node) as f64 * ds / limit;
@@ -414,7 +486,7 @@ fn timed(
     let mut back = vec![u32::MAX; total];
     // Cell of node i (0-based layer), speed b, time t; None outside the layer's window.
     let cell = |i: usize, b: usize, t: f64| -> Option<usize> {
-        let k = (t / step) as usize;
+        let k = (t * inverse) as usize;
         if k < low[i] || k >= low[i] + width[i] {
             return None;
         }
@@ -422,7 +494,7 @@ fn timed(
     };
     for (b, item) in first.iter().enumerate() {
         if let Some((c, t)) = *item {
-            if t + remaining(1) > latest {
+            if t + remaining(1) > latest || hopeless(0, b, c, t) {
                 continue;
             }
             if let Some(at) = cell(0, b, t) {
@@ -450,6 +522,9 @@ fn timed(
                         continue;
                     }
                     let c2 = c + st.co2[a * n + b];
+                    if hopeless(i, b, c2, t2) {
+                        continue;
+                    }
                     if let Some(at) = cell(i, b, t2) {
                         if c2 < cost[at] {
                             cost[at] = c2;
@@ -496,10 +571,32 @@ fn timed(
     Some(Path { nodes, time: arrival, co2 })
 }
 
+/// Lower bounds of the CO2 from each (layer, speed) of the approach DP to the end of the
+/// departure: the time-free minimum over the stages left (layer `stages − 1` is the stop line,
+/// whose value is `terminal_co2`). Layer-major, `n` values per layer.
+fn co2_lower_bounds(st: &Stage, stages: usize, terminal_co2: &[f64]) -> Vec<f64> {
+    let n = terminal_co2.len();
+    let mut lower = vec![INF; stages * n];
+    lower[(stages - 1) * n..].copy_from_slice(terminal_co2);
+    for layer in (0..stages - 1).rev() {
+        for a in 0..n {
+            let (lo, hi) = st.range[a];
+            let mut best = INF;
+            for b in lo..hi {
+                best = best.min(st.co2[a * n + b] + lower[(layer + 1) * n + b]);
+            }
+            lower[layer * n + a] = best;
+        }
+    }
+    lower
+}
+
 /// Departure: value (co2 + time value × time) from each line speed to the speed limit at the
 /// end of the departure stretch, with the policy to trace it.
 struct Departure {
     value: Vec<f64>,
+    /// CO2 of the departure traced from each line speed.
+    co2: Vec<f64>,
     choice: Vec<usize>,
     st: Stage,
     ds: f64,
@@ -533,7 +630,9 @@ fn departure(table: &RateTable, grid: &[f64], s: &PlanSettings) -> Departure {
         }
         std::mem::swap(&mut next, &mut current);
     }
-    Departure { value: next, choice, st, ds, stages: s.departure_stages }
+    let mut dep = Departure { value: next, co2: Vec::new(), choice, st, ds, stages: s.departure_stages };
+    dep.co2 = (0..n).map(|a| dep.trace(a).1).collect();
+    dep
 }
 
 impl Departure {
@@ -563,6 +662,13 @@ fn speed_grid(limit: f64, step: f64) -> Vec<f64> {
 
 /// Plan one vehicle (see the module documentation).
 pub fn plan_vehicle(input: &PlanInput, tables: &[RateTable], s: &PlanSettings) -> Result<Plan, ControlError> {
+    let table = checked_table(input, tables)?;
+    let dep = departure(table, &speed_grid(input.speed_limit_mps, s.speed_step), s);
+    plan_with(input, table, &dep, s)
+}
+
+/// The input's rate table, after checking the input's values.
+fn checked_table<'a>(input: &PlanInput, tables: &'a [RateTable]) -> Result<&'a RateTable, ControlError> {
     let table = tables.get(input.table).ok_or_else(|| {
         ControlError::Unknown(format!("rate table {} does not exist ({} tables)", input.table, tables.len()))
     })?;
@@ -570,11 +676,15 @@ pub fn plan_vehicle(input: &PlanInput, tables: &[RateTable], s: &PlanSettings) -
     if finite.iter().any(|v| !v.is_finite()) || input.speed_limit_mps <= 0.0 || input.distance_m < 0.0 {
         return Err(ControlError::Data(format!("plan input has a non-finite or negative value: {input:?}")));
     }
+    Ok(table)
+}
+
+/// [`plan_vehicle`] with the departure of its (table, speed limit) computed once.
+fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSettings) -> Result<Plan, ControlError> {
     let limit = input.speed_limit_mps;
     let grid = speed_grid(limit, s.speed_step);
     let n = grid.len();
     let v0 = input.speed_mps.clamp(0.0, limit);
-    let dep = departure(table, &grid, s);
     let line_nodes = |ds: f64, stages: usize, start: f64| -> Vec<f64> { (0..=stages).map(|i| start - ds * i as f64).collect() };
     // A stage must be long enough to change speed by one grid step at the top speed within the
     // acceleration bounds (else the grid locks the speed): Δs ≥ v·Δv / a.
@@ -613,11 +723,24 @@ pub fn plan_vehicle(input: &PlanInput, tables: &[RateTable], s: &PlanSettings) -
             glide = Some((base, base_lambda, PlanKind::Free));
         }
     }
+    // The stop profile is cheap (two time-free passes): with it first, the timed DP prunes every
+    // glide that cannot emit less than stopping.
+    let mut stop_first: Option<Option<Plan>> = None;
     if glide.is_none() {
         let latest = input.latest_s.min(input.earliest_s + s.slack_s);
-        if let Some(path) = timed(&first, &st, stages, ds, &terminal, input.earliest_s, latest, limit, s) {
+        let stop = if s.allow_stop { stop_profile(input, table, &grid, dep, s, v0, idle, &mut buffers) } else { None };
+        let bound = stop.as_ref().map(|p| p.co2_g).filter(|c| c.is_finite());
+        let lower = bound.map(|_| {
+            let capped: Vec<f64> = (0..n).map(|b| if terminal[b].is_finite() { dep.co2[b] } else { INF }).collect();
+            co2_lower_bounds(&st, stages, &capped)
+        });
+        let moving = table.min_rate(s.accel_min, s.accel_max);
+        let min_departure = (0..n).filter(|&b| terminal[b].is_finite()).map(|b| dep.co2[b]).fold(INF, f64::min);
+        let prune = bound.zip(lower.as_deref()).map(|(b, l)| (b, l, moving, if min_departure.is_finite() { min_departure } else { 0.0 }));
+        if let Some(path) = timed(&first, &st, stages, ds, &terminal, input.earliest_s, latest, limit, s, prune) {
             glide = Some((path, base_lambda, PlanKind::Glide));
         }
+        stop_first = Some(stop);
     }
     let glide_plan = glide.map(|(path, lambda, kind)| {
         let line_speed = path.nodes.last().copied().unwrap_or(0);
@@ -636,10 +759,10 @@ pub fn plan_vehicle(input: &PlanInput, tables: &[RateTable], s: &PlanSettings) -
     }
 
     // Stop: come to rest at the queue tail, wait, start again, depart.
-    let stop_plan = if s.allow_stop || glide_plan.is_none() {
-        stop_profile(input, table, &grid, &dep, s, v0, idle, &mut buffers)
-    } else {
-        None
+    let stop_plan = match stop_first {
+        Some(stop) if s.allow_stop => stop,
+        _ if s.allow_stop || glide_plan.is_none() => stop_profile(input, table, &grid, dep, s, v0, idle, &mut buffers),
+        _ => None,
     };
     if std::env::var_os("ECORUST_PLAN_DEBUG").is_some() {
         eprintln!("glide {glide_plan:?}\nstop {stop_plan:?}");
@@ -778,7 +901,29 @@ fn stop_profile(
 
 /// Plan many vehicles in parallel (rayon); results in input order.
 pub fn plan_all(inputs: &[PlanInput], tables: &[RateTable], s: &PlanSettings) -> Vec<Result<Plan, ControlError>> {
-    inputs.par_iter().with_min_len(4).map(|input| plan_vehicle(input, tables, s)).collect()
+    // Departures depend only on the (rate table, speed limit): one per pair, shared.
+    let mut keys: Vec<(usize, u64)> = inputs
+        .iter()
+        .filter(|i| i.table < tables.len() && i.speed_limit_mps.is_finite() && i.speed_limit_mps > 0.0)
+        .map(|i| (i.table, i.speed_limit_mps.to_bits()))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    let departures: std::collections::HashMap<(usize, u64), Departure> = keys
+        .par_iter()
+        .map(|&(t, limit)| ((t, limit), departure(&tables[t], &speed_grid(f64::from_bits(limit), s.speed_step), s)))
+        .collect();
+    inputs
+        .par_iter()
+        .with_min_len(4)
+        .map(|input| {
+            let table = checked_table(input, tables)?;
+            match departures.get(&(input.table, input.speed_limit_mps.to_bits())) {
+                Some(dep) => plan_with(input, table, dep, s),
+                None => plan_vehicle(input, tables, s),
+            }
+        })
+        .collect()
 }
 
 /// Queue model of [`arrival`].
@@ -1020,6 +1165,103 @@ mod tests {
         let long: Vec<Ahead> = (0..20).map(|k| Ahead { distance_m: 1.0 + 7.5 * k as f64, speed_mps: 0.0 }).collect();
         let late = arrival(300.0, 14.0, 14.0, 0, &long, &windows, &q, &s);
         assert!(late.earliest_s >= 110.0);
+    }
+
+    /// Deterministic spread of plan inputs (free, glide, stop, queued, near the line).
+    fn spread(count: usize) -> Vec<PlanInput> {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..count)
+            .map(|_| {
+                let limit = 11.0 + 8.0 * next();
+                let distance = 300.0 * next();
+                let speed = limit * next();
+                let earliest = 60.0 * next() * next();
+                let window = 10.0 + 30.0 * next();
+                let queued = (6.0 * next()).floor() * 7.5;
+                PlanInput {
+                    distance_m: distance,
+                    speed_mps: speed,
+                    speed_limit_mps: limit,
+                    table: 0,
+                    earliest_s: earliest,
+                    latest_s: if next() < 0.3 { INF } else { earliest + window },
+                    arrival_speed_cap_mps: if queued > 0.0 { limit * next() } else { limit },
+                    stop_distance_m: queued.min(distance),
+                    release_s: (earliest - 1.0).max(0.0),
+                }
+            })
+            .collect()
+    }
+
+    /// Timing and fingerprint of `plan_vehicle` on [`spread`] (`cargo test --release -p
+    /// ecorust-control plan_timing -- --ignored --nocapture`; `ECORUST_PLAN_GOLDEN=FILE` writes the
+    /// plans to FILE, or compares with it when it exists).
+    #[test]
+    #[ignore]
+    fn plan_timing() {
+        let s = PlanSettings::default();
+        let (tables, inputs) = (vec![table()], spread(4000));
+        let started = std::time::Instant::now();
+        let mut by = std::collections::BTreeMap::new();
+        let plans: Vec<Plan> = inputs
+            .iter()
+            .map(|i| {
+                let t = std::time::Instant::now();
+                let p = plan_vehicle(i, &tables, &s).unwrap_or_else(|_| unreachable!());
+                let e = by.entry((p.kind.code(), i.speed_mps < 0.5)).or_insert((0usize, 0.0));
+                e.0 += 1;
+                e.1 += t.elapsed().as_secs_f64();
+                p
+            })
+            .collect();
+        let elapsed = started.elapsed().as_secs_f64();
+        for ((kind, standing), (count, time)) in &by {
+            eprintln!("kind {kind} standing {standing}: {count} plans, {:.0} µs each, {:.0} % of the time", 1e6 * time / *count as f64, 100.0 * time / elapsed);
+        }
+        let mut kinds = [0usize; 3];
+        for p in &plans {
+            kinds[p.kind.code() as usize] += 1;
+        }
+        eprintln!("{:.1} µs per plan over {} plans (free/glide/stop {kinds:?})", 1e6 * elapsed / plans.len() as f64, plans.len());
+        let text: String = plans.iter().map(|p| format!("{} {:?} {:?} {:.9} {:.9}\n", p.kind.code(), p.distance_m, p.speed_mps, p.arrival_s, p.co2_g)).collect();
+        if let Some(path) = std::env::var_os("ECORUST_PLAN_GOLDEN") {
+            match std::fs::read_to_string(&path) {
+                Ok(old) => {
+                    let differ = old.lines().zip(text.lines()).filter(|(a, b)| a != b).count();
+                    eprintln!("{differ} of {} plans differ from {path:?}", plans.len());
+                }
+                Err(_) => std::fs::write(&path, &text).unwrap_or_else(|_| unreachable!()),
+            }
+        }
+    }
+
+    #[test]
+    fn a_plan_holds_only_while_its_inputs_do() {
+        let s = PlanSettings::default();
+        let old = input(200.0, 10.0, 30.0);
+        let plan = plan_vehicle(&old, &[table()], &s).unwrap_or_else(|_| unreachable!());
+        // 2 s later, having driven along the plan: the same absolute window.
+        let travelled = 2.0 * plan.speed_at(old.distance_m);
+        let mut new = input(old.distance_m - travelled, plan.speed_at(old.distance_m - travelled), old.earliest_s - 2.0);
+        new.release_s = old.release_s - 2.0;
+        assert!(plan_holds(&plan, &old, 100.0, &new, 102.0, &s));
+        // Too old, a window moved by 3 s, a vehicle 2 m/s off its plan, another queue place.
+        assert!(!plan_holds(&plan, &old, 100.0, &new, 100.0 + s.hold_s + 0.1, &s));
+        let moved = PlanInput { earliest_s: new.earliest_s + 3.0, release_s: new.release_s + 3.0, ..new.clone() };
+        assert!(!plan_holds(&plan, &old, 100.0, &moved, 102.0, &s));
+        let off = PlanInput { speed_mps: new.speed_mps + 2.0, ..new.clone() };
+        assert!(!plan_holds(&plan, &old, 100.0, &off, 102.0, &s));
+        let queued = PlanInput { stop_distance_m: 7.5, ..new.clone() };
+        assert!(!plan_holds(&plan, &old, 100.0, &queued, 102.0, &s));
+        // hold_s = 0: every re-plan makes a new plan.
+        let always = PlanSettings { hold_s: 0.0, ..s.clone() };
+        assert!(!plan_holds(&plan, &old, 100.0, &new, 102.0, &always));
     }
 
     #[test]

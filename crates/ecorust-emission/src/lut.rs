@@ -24,8 +24,13 @@ pub(crate) const AXIS1_MAX: f64 = 10.0;
 /// The cell number [`Grid::cells`] gives a row outside the grid.
 pub(crate) const OFF_GRID: u32 = u32::MAX;
 /// Above this many reserved table values (4 bytes of address space each; the cells computed
-/// use far less memory) the cache is emptied before the next call.
-pub(crate) const MAX_CACHED_VALUES: usize = 64 << 20;
+/// use far less memory) the cache is emptied before the next call. 2^29 values (2 GiB of
+/// address space, about 5,200 tables of the 0.1 × 0.1 grid) hold what one assessment worker
+/// scores for an intersection — the models of its fleet × grade bins × 13 climate conditions ×
+/// 3 suites, about 4,000 tables. The earlier bound of 2^26 (650 tables) emptied the cache at
+/// every call there, so each call recomputed its cells: 0.52 s per scored run instead of 0.07 s
+/// (sample city, 2026-12-16). The resident memory is the touched pages only (≈ 250 MB then).
+pub(crate) const MAX_CACHED_VALUES: usize = 1 << 29;
 
 /// The cell grid for given axis bins: `rows` acceleration rows of `columns` speeds each, rows
 /// padded to a power-of-two stride so that finding a cell's page is a shift, not a division.
@@ -162,9 +167,30 @@ pub(crate) struct Table {
 /// The NaN a stored word decodes to when its cell is not computed (model outputs are finite).
 const EMPTY: u32 = 0x7fc0_0001;
 
+/// Keep glibc's mmap threshold fixed at its default (128 KiB). glibc raises the threshold
+/// after a large block is freed (up to 32 MiB), so once a cache was emptied, new tables came
+/// from the heap, where `calloc` must write zeros over the whole table: every page resident
+/// (measured: a worker at 5.4 GB for one Salt Lake City assessment). With the threshold fixed,
+/// every table is a fresh anonymous mapping: untouched pages stay unmapped and `free` returns it.
+fn fixed_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes an allocator tuning parameter; it is called once.
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
+            }
+        });
+    }
+}
+
 impl Table {
     fn new(grid: &Grid) -> Self {
-        // `vec![0; n]` allocates zeroed memory (calloc): untouched pages stay unmapped.
+        fixed_mmap_threshold();
+        // `vec![0; n]` allocates zeroed memory (calloc of a fresh mapping, see
+        // `fixed_mmap_threshold`): untouched pages stay unmapped.
         Self {
             cells: vec![0u32; grid.cells_len() + 1].into_boxed_slice(),
         }

@@ -4,10 +4,11 @@
 //! vehicle ids and lane ids), `observe` turns their speeds, positions and signals into the state
 //! arrays and the 41-feature observation matrix of the controlled ones, and `commands` turns the
 //! controller's accelerations into target speeds and lane-change hand-overs. All three follow the
-//! numpy reference (`ecorust.control.observation.ObservationBuilder` and `Simulation`'s state
-//! reading) operation for operation, in the same floating-point order, so the results are
-//! bit-identical (tested against recorded runs). The kernel exists because at ~70 vehicles per
-//! step numpy's per-call overhead, not arithmetic, was the cost of the control loop (issue 5).
+//! numpy reference (`ecorust.control.observation.ObservationBuilder` and the numpy state
+//! reading of `tests/unit/sumo/reference_simulation.py`) operation for operation, in the same
+//! floating-point order, so the results are bit-identical (tested against recorded runs). The kernel
+//! exists because at ~70 vehicles per step numpy's per-call overhead, not arithmetic, was the cost
+//! of the control loop (issue 5).
 //!
 //! Layout: the arithmetic (`StepState`, `Timer`, `build_observations`, `commands`) lives in the
 //! pure-Rust core crate `ecorust-control`; the `#[pyclass]` here only extracts libsumo's values
@@ -19,9 +20,13 @@ use numpy::ndarray::Array2;
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
 };
-use pyo3::exceptions::{PyKeyError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
+
+/// A core error as its typed Python exception (through the conversion point in `errors.rs`).
+fn raise(error: ControlError) -> PyErr {
+    crate::errors::CoreError::from(error).into()
+}
 
 /// Flat row-major copy of a 2-D array (`numpy` C order).
 fn flat2<T: numpy::Element + Copy>(array: &PyReadonlyArray2<'_, T>) -> Vec<T> {
@@ -30,7 +35,9 @@ fn flat2<T: numpy::Element + Copy>(array: &PyReadonlyArray2<'_, T>) -> Vec<T> {
 
 /// The per-step kernel: lane and link tables of one network, vehicle attributes of one run.
 ///
-/// Private API of `ecorust.sumo.Simulation`; see the module documentation.
+/// Private API of `ecorust.sumo.Simulation`; see the module documentation. Bad inputs raise
+/// `DataError` (shapes, lengths, unknown vehicles or links) or `ConfigError` (settings, call
+/// order) through `errors.rs`, with the parameter named.
 #[pyclass(name = "ObservationKernel", module = "ecorust._core")]
 struct ObservationKernel {
     /// Lane id → row of `lanes` (a Python dict: looked up with the very string objects libsumo
@@ -91,9 +98,7 @@ impl ObservationKernel {
         let checked = |value: i64, size: usize| usize::try_from(value).ok().filter(|&v| v < size);
         match (checked(edge_code, codes), checked(lane_index, lanes), checked(destination, legs)) {
             (Some(code), Some(lane), Some(leg)) => Ok(self.link_table[(code * lanes + lane) * legs + leg]),
-            _ => Err(PyValueError::new_err(format!(
-                "link table has no entry for edge code `{edge_code}`, lane `{lane_index}`, destination `{destination}`"
-            ))),
+            _ => Err(raise(ControlError::NoLink { edge_code, lane_index, destination })),
         }
     }
 }
@@ -114,14 +119,8 @@ impl ObservationKernel {
     ) -> PyResult<Self> {
         let ints = lane_ints.as_array();
         let floats = lane_floats.as_array();
-        if ints.shape() != [lane_ids.len(), 4] || floats.shape() != [lane_ids.len(), 2] {
-            return Err(PyValueError::new_err(format!(
-                "lane tables must be ({0}, 4) and ({0}, 2), got {1:?} and {2:?}",
-                lane_ids.len(),
-                ints.shape(),
-                floats.shape()
-            )));
-        }
+        check_shape("lane_ints", ints.shape(), &[lane_ids.len(), 4]).map_err(raise)?;
+        check_shape("lane_floats", floats.shape(), &[lane_ids.len(), 2]).map_err(raise)?;
         let rows = PyDict::new(py);
         let mut lanes = vec![OFF_NETWORK];
         for (row, lane) in lane_ids.iter().enumerate() {
@@ -193,11 +192,22 @@ impl ObservationKernel {
             ("origin_speed_mps", origin_speed_mps.len()?),
             ("origin_length_m", origin_length_m.len()?),
         ] {
-            if size != vehicles {
-                return Err(PyValueError::new_err(format!(
-                    "`{name}` has {size} rows, `eco` has {vehicles}"
-                )));
-            }
+            check_rows(name, size, "`eco`", vehicles).map_err(raise)?;
+        }
+        let table_shape = codes.as_array().shape().to_vec();
+        for (name, shape) in [
+            ("time_left_s", time_left_s.as_array().shape()),
+            ("to_green_1_s", to_green_1_s.as_array().shape()),
+            ("to_green_2_s", to_green_2_s.as_array().shape()),
+        ] {
+            check_shape(name, shape, &table_shape).map_err(raise)?;
+        }
+        if !(0.0..=1.0).contains(&penetration) {
+            return Err(raise(ControlError::Setting {
+                parameter: "penetration",
+                allowed: "a share in 0–1",
+                value: penetration,
+            }));
         }
         self.vehicle_rows = Some(vehicle_rows.unbind());
         self.eco = eco.as_array().to_vec();
@@ -206,8 +216,8 @@ impl ObservationKernel {
         self.length_m = length_m.as_array().to_vec();
         self.origin_speed_mps = origin_speed_mps.as_array().to_vec();
         self.origin_length_m = origin_length_m.as_array().to_vec();
-        let links = codes.as_array().shape()[1];
-        self.timer = Timer {
+        let links = table_shape[1];
+        let timer = Timer {
             links,
             grid_size,
             resolution_s,
@@ -218,6 +228,8 @@ impl ObservationKernel {
             to_green_2_s: flat2(&to_green_2_s),
             green_share: green_share.as_array().to_vec(),
         };
+        timer.validate().map_err(raise)?;
+        self.timer = timer;
         self.penetration = penetration;
         self.last = LastControlled::default();
         self.last_ids = None;
@@ -232,17 +244,11 @@ impl ObservationKernel {
         ids: Vec<Bound<'py, PyAny>>,
         lanes: Vec<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyList>> {
-        if ids.len() != lanes.len() {
-            return Err(PyValueError::new_err(format!(
-                "got {} vehicle ids and {} lane ids",
-                ids.len(),
-                lanes.len()
-            )));
-        }
+        check_rows("lanes", lanes.len(), "`ids`", ids.len()).map_err(raise)?;
         let vehicle_rows = self
             .vehicle_rows
             .as_ref()
-            .ok_or_else(|| PyValueError::new_err("ObservationKernel.set_run was not called"))?
+            .ok_or_else(|| raise(ControlError::NoRun { method: "select" }))?
             .clone_ref(py);
         let vehicle_rows = vehicle_rows.bind(py);
         self.selected.clear();
@@ -255,13 +261,17 @@ impl ObservationKernel {
             let row: usize = vehicle_rows
                 .get_item(&vehicle)?
                 .ok_or_else(|| {
-                    PyKeyError::new_err(format!("vehicle `{vehicle}` is not in the demand table"))
+                    raise(ControlError::UnknownVehicle {
+                        vehicle: vehicle.to_string(),
+                    })
                 })?
                 .extract()?;
             if row >= self.eco.len() {
-                return Err(PyValueError::new_err(format!(
-                    "demand row `{row}` of vehicle `{vehicle}` is out of range"
-                )));
+                return Err(raise(ControlError::DemandRow {
+                    vehicle: vehicle.to_string(),
+                    row,
+                    rows: self.eco.len(),
+                }));
             }
             self.selected.push((lane_row, row));
             kept.push(vehicle);
@@ -292,14 +302,14 @@ impl ObservationKernel {
             Some(ids) => ids.into_bound(py),
             None => PyList::empty(py),
         };
-        if [speed_mps.len(), position_m.len(), signals.len(), ids.len()] != [selected.len(); 4] {
-            return Err(PyValueError::new_err(format!(
-                "observe needs one speed, position and signal per selected vehicle ({}), got {}, {}, {}",
-                selected.len(),
-                speed_mps.len(),
-                position_m.len(),
-                signals.len()
-            )));
+        let vehicles = "the vehicles of the last `select`";
+        for (name, rows) in [
+            ("speed_mps", speed_mps.len()),
+            ("position_m", position_m.len()),
+            ("signals", signals.len()),
+            ("ids", ids.len()),
+        ] {
+            check_rows(name, rows, vehicles, selected.len()).map_err(raise)?;
         }
         let mut state = StepState::default();
         for (k, &(lane_row, row)) in selected.iter().enumerate() {
@@ -368,7 +378,7 @@ impl ObservationKernel {
             &self.timer,
             self.penetration,
         )
-        .map_err(PyValueError::new_err)?;
+        .map_err(raise)?;
         self.last = last;
         let count = state.len();
         let mut ints = Vec::with_capacity(6 * count);
@@ -392,8 +402,14 @@ impl ObservationKernel {
         ] {
             floats.extend_from_slice(column);
         }
-        let shape_error =
-            |error: numpy::ndarray::ShapeError| PyValueError::new_err(error.to_string());
+        // The shapes follow from the lengths above; a failure is a bug of this kernel.
+        let shape_error = |error: numpy::ndarray::ShapeError| -> PyErr {
+            crate::errors::CoreError::new(
+                crate::errors::Kind::Ecorust,
+                format!("internal error in ObservationKernel.observe (please report): {error}"),
+            )
+            .into()
+        };
         let ints = Array2::from_shape_vec((6, count), ints)
             .map_err(shape_error)?
             .into_pyarray(py);
@@ -453,14 +469,15 @@ impl ObservationKernel {
             Some(ids) => ids.bind(py).clone(),
             None => PyList::empty(py),
         };
-        if accelerations.len() != self.last.speed_mps.len() || ids.len() != accelerations.len() {
-            return Err(PyValueError::new_err(format!(
-                "got {} accelerations for {} controlled vehicles",
-                accelerations.len(),
-                self.last.speed_mps.len()
-            )));
-        }
-        let (targets, release, ambiguous) = commands(&self.last, &accelerations, low, high, step_s);
+        check_rows(
+            "accelerations",
+            accelerations.len(),
+            "the controlled vehicles of the last observation",
+            ids.len(),
+        )
+        .map_err(raise)?;
+        let (targets, release, ambiguous) =
+            commands(&self.last, &accelerations, low, high, step_s).map_err(raise)?;
         let mut pending = vec![false; targets.len()];
         let mut questions = Vec::with_capacity(ambiguous.len());
         for &(k, direction) in &ambiguous {
@@ -497,7 +514,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 // Planner (controller `plan`)
 
 use crate::errors::{detach, CoreError};
-use ecorust_control::plan::{arrival, plan_all, Ahead, Plan, PlanSettings, QueueSettings, RateTable};
+use ecorust_control::plan::{arrival, plan_all, plan_holds, Ahead, Plan, PlanInput, PlanSettings, QueueSettings, RateTable};
 use std::collections::HashMap;
 
 /// A plan as Python sees it: `(kind, distances (m), speeds (m/s), arrival (s), CO2 (g))`.
@@ -528,6 +545,7 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "slack_s" => s.slack_s = value,
             "allow_stop" => s.allow_stop = value != 0.0,
             "tau_s" => s.tau_s = value,
+            "hold_s" => s.hold_s = value,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }
@@ -543,8 +561,8 @@ struct Planner {
     settings: PlanSettings,
     queue: QueueSettings,
     replan_s: f64,
-    /// Vehicle key → (plan, time it was made).
-    plans: HashMap<i64, (Plan, f64)>,
+    /// Vehicle key → (plan, time it was made, the input it was made from).
+    plans: HashMap<i64, (Plan, f64, PlanInput)>,
     /// Plans made since construction (diagnostics).
     planned: u64,
 }
@@ -659,7 +677,7 @@ impl Planner {
                 if rows[i] < 0 {
                     continue;
                 }
-                let fresh = plans.get(&keys[i]).map(|(_, at)| now_s - at < replan_s - 1e-9).unwrap_or(false);
+                let fresh = plans.get(&keys[i]).map(|(_, at, _)| now_s - at < replan_s - 1e-9).unwrap_or(false);
                 if fresh {
                     continue;
                 }
@@ -668,13 +686,20 @@ impl Planner {
                     .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row])
                     .map(|j| Ahead { distance_m: distance[j], speed_mps: lane_speed[j] })
                     .collect();
+                let input = arrival(distance[row], speed[i], limit[i], table[i] as usize, &ahead, &window_rows[i], queue, settings);
+                // Re-planning a vehicle whose situation has not changed would give its plan again.
+                if let Some((plan, at, old)) = plans.get(&keys[i]) {
+                    if plan_holds(plan, old, *at, &input, now_s, settings) {
+                        continue;
+                    }
+                }
                 todo.push(i);
-                inputs.push(arrival(distance[row], speed[i], limit[i], table[i] as usize, &ahead, &window_rows[i], queue, settings));
+                inputs.push(input);
             }
             let results = plan_all(&inputs, tables, settings);
             let made = results.len();
-            for (i, result) in todo.into_iter().zip(results) {
-                plans.insert(keys[i], (result?, now_s));
+            for ((i, result), input) in todo.into_iter().zip(results).zip(inputs) {
+                plans.insert(keys[i], (result?, now_s, input));
             }
             let mut accel = vec![f64::NAN; n];
             let mut kinds = vec![-1i64; n];
@@ -683,7 +708,7 @@ impl Planner {
                     accel[i] = ((limit[i] - speed[i]) / settings.tau_s).clamp(settings.accel_min, settings.departure_accel.max(0.1));
                     continue;
                 }
-                if let Some((plan, at)) = plans.get(&keys[i]) {
+                if let Some((plan, at, _)) = plans.get(&keys[i]) {
                     accel[i] = plan.command(distance[rows[i] as usize], speed[i], now_s - at, settings);
                     kinds[i] = plan.kind.code();
                 }
@@ -711,7 +736,7 @@ impl Planner {
 
     /// The current plan of a vehicle: `(kind, distances, speeds, arrival_s, co2_g, made_at_s)` or `None`.
     fn plan_of(&self, key: i64) -> Option<StoredPlanTuple> {
-        self.plans.get(&key).map(|(p, at)| (p.kind.code(), p.distance_m.clone(), p.speed_mps.clone(), p.arrival_s, p.co2_g, *at))
+        self.plans.get(&key).map(|(p, at, _)| (p.kind.code(), p.distance_m.clone(), p.speed_mps.clone(), p.arrival_s, p.co2_g, *at))
     }
 }
 

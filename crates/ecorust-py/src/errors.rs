@@ -92,8 +92,16 @@ impl From<ecorust_control::ControlError> for CoreError {
     fn from(error: ecorust_control::ControlError) -> Self {
         use ecorust_control::ControlError as E;
         let kind = match &error {
-            E::Data(_) | E::Unknown(_) => Kind::Data,
-            E::Config(_) => Kind::Config,
+            E::Data(_)
+            | E::Unknown(_)
+            | E::Length { .. }
+            | E::Shape { .. }
+            | E::SignalLink { .. }
+            | E::OneHot { .. }
+            | E::NoLink { .. }
+            | E::UnknownVehicle { .. }
+            | E::DemandRow { .. } => Kind::Data,
+            E::Config(_) | E::Setting { .. } | E::NoRun { .. } => Kind::Config,
         };
         CoreError::new(kind, error.to_string())
     }

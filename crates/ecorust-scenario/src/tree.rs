@@ -647,7 +647,7 @@ impl Enumerator {
             }
             while column.len() < take {
                 let run = run_left.min(take - column.len());
-                column.extend(std::iter::repeat(levels[digit]).take(run));
+                column.extend(std::iter::repeat_n(levels[digit], run));
                 digit = if digit + 1 == levels.len() {
                     0
                 } else {
@@ -720,7 +720,7 @@ impl Enumerator {
                 .unwrap_or(rows - position);
             let key = self.key_id(code, &mut last)?;
             self.key_counts[key as usize] += run as u64;
-            chunk.key.extend(std::iter::repeat(key).take(run));
+            chunk.key.extend(std::iter::repeat_n(key, run));
             position += run;
         }
         let first_id = self.next_scenario_id;
@@ -728,7 +728,7 @@ impl Enumerator {
         self.next_scenario_id += rows as u64;
         chunk
             .block
-            .extend(std::iter::repeat(block_index as u32).take(rows));
+            .extend(std::iter::repeat_n(block_index as u32, rows));
         for (column, derived) in chunk.derived.iter_mut().zip(&self.derived) {
             column.reserve(rows);
             match (derived.dimensions.as_slice(), derived.strides.as_slice()) {

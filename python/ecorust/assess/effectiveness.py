@@ -25,6 +25,7 @@ __all__ = [
     "DEFAULT_HOUR_WEIGHTS",
     "EFFECTIVENESS_GROUPS",
     "annual_effectiveness",
+    "annual_weights",
     "regional_effectiveness",
 ]
 
@@ -191,3 +192,18 @@ def annual_effectiveness(
         table = table.drop("_all")
     table = table.with_columns(effectiveness=_effectiveness())
     return table.sort(by) if by else table
+
+
+def annual_weights(frame: pl.DataFrame, by: Sequence[str], hour_weights: Mapping[str, float]) -> pl.DataFrame:
+    """``_weight`` (the annual average's weight of a scenario) and ``_year_share`` (its share of a
+    year's vehicles at its intersection) for the scenarios of ``frame``."""
+    weights = pl.DataFrame({"hour": list(hour_weights), "_hour_weight": [float(w) for w in hour_weights.values()]})
+    present = frame["hour"].unique().to_list()
+    total = sum(float(hour_weights[h]) for h in present if h in hour_weights)
+    by = [c for c in by if c in frame.columns]
+    return frame.join(weights, on="hour", how="left").with_columns(
+        _weight=pl.col("_hour_weight") / pl.len().over([*by, "hour"]),
+        # Vehicles of a year: AADT × 365 split over the hours by their weights, and within an hour
+        # equally over its scenarios of one intersection (seasons).
+        _year_share=pl.col("_hour_weight") / total / pl.len().over([*by, "intersection_id", "hour"]),
+    )

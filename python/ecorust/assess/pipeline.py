@@ -57,8 +57,9 @@ from ecorust.assess.analyses import (
     top_share_overlap,
     top_share_summary,
 )
+from ecorust.assess.ceiling import ceiling_tables, ceiling_tasks
 from ecorust.assess.constraints import CONSTRAINT_RULES, TAU, InflowMargin, find_inflow_margin, paired_tests
-from ecorust.assess.effectiveness import DEFAULT_HOUR_WEIGHTS, annual_effectiveness, regional_effectiveness
+from ecorust.assess.effectiveness import DEFAULT_HOUR_WEIGHTS, annual_effectiveness, annual_weights, regional_effectiveness
 from ecorust.assess.outcomes import QUEUE_STATISTICS, Outcomes, build_outcomes, intersection_features
 from ecorust.assess.profiles import (
     PROFILES,
@@ -134,19 +135,9 @@ def _where(frame: pl.DataFrame, column: str, value: str) -> pl.DataFrame:
     return frame
 
 
-def _annual_weights(frame: pl.DataFrame, by: Sequence[str], hour_weights: Mapping[str, float]) -> pl.DataFrame:
-    """``_weight`` (the annual average's weight of a scenario) and ``_year_share`` (its share of a
-    year's vehicles at its intersection) for the scenarios of ``frame``."""
-    weights = pl.DataFrame({"hour": list(hour_weights), "_hour_weight": [float(w) for w in hour_weights.values()]})
-    present = frame["hour"].unique().to_list()
-    total = sum(float(hour_weights[h]) for h in present if h in hour_weights)
-    by = [c for c in by if c in frame.columns]
-    return frame.join(weights, on="hour", how="left").with_columns(
-        _weight=pl.col("_hour_weight") / pl.len().over([*by, "hour"]),
-        # Vehicles of a year: AADT × 365 split over the hours by their weights, and within an hour
-        # equally over its scenarios of one intersection (seasons).
-        _year_share=pl.col("_hour_weight") / total / pl.len().over([*by, "intersection_id", "hour"]),
-    )
+def _headline(frame: pl.DataFrame) -> pl.DataFrame:
+    """The headline block of a scenario table: today's (ICE) fleet at the all-weather average."""
+    return _where(_where(frame, "powertrain", "ice"), "weather", "average")
 
 
 def _with_interval(table: pl.DataFrame, interval: pl.DataFrame, keys: Sequence[str], suffix: str = "") -> pl.DataFrame:
@@ -169,6 +160,7 @@ def evaluate(
     constraint_rule: str = "paired",
     replicates: int = 2000,
     seed: int = 0,
+    unstressed: pl.DataFrame | None = None,
 ) -> Assessment:
     """From per-(scenario, controller) outcomes to the selection and every analysis table.
 
@@ -186,6 +178,11 @@ def evaluate(
         ``paired`` (default) or ``strict`` (:mod:`ecorust.assess.constraints`).
     replicates, seed
         Bootstrap draws and generator seed of the 95 % intervals.
+    unstressed
+        ``run_group, controller`` of candidates deliberately not stress-tested (they emit no less
+        than the baseline in any scenario of their key, so the selection cannot choose them):
+        their queue constraint is judged on the nominal run, so that their decision says why
+        they were not chosen (no reduction) rather than a missing stress run.
 
     Returns
     -------
@@ -202,6 +199,14 @@ def evaluate(
     at_margin = stress.filter(pl.col("inflow_increase_pct") == margin.increase_pct).select(
         "run_group", "controller", queue_at_margin="downstream_queue_ratio"
     )
+    if unstressed is not None and unstressed.height:
+        nominal = table.join(unstressed, on=["run_group", "controller"], how="semi").select(
+            "run_group", "controller", nominal_queue="downstream_queue_ratio"
+        ).unique(["run_group", "controller"])
+        at_margin = pl.concat(
+            [at_margin, nominal.join(at_margin, on=["run_group", "controller"], how="anti")
+             .rename({"nominal_queue": "queue_at_margin"})], how="diagonal_relaxed",
+        )
     table = (
         table.rename({"downstream_queue_ratio": "downstream_queue_ratio_nominal"})
         .join(at_margin, on=["run_group", "controller"], how="left")
@@ -219,7 +224,7 @@ def evaluate(
     # is the headline; (b) adds weather states, (c) powertrain variants. Mixing them would count
     # a season several times, so each analysis reads the block(s) it is about.
     today = _where(chosen, "powertrain", "ice")
-    headline = _where(today, "weather", "average")
+    headline = _headline(chosen)
     has_hours = "hour" in headline.columns
     both_hours = has_hours and headline["hour"].n_unique() > 1
     curve = adoption_curve(headline, hour_weights=hour_weights) if has_hours else regional_effectiveness(
@@ -240,7 +245,7 @@ def evaluate(
     if bundle is not None and has_hours:
         default_co2 = bundle.seed_co2.filter(pl.col("suite") == bundle.suites[0])
         matrix = seed_matrix(chosen, default_co2, baseline=baseline)
-        weighted = _annual_weights(headline, ["city", "penetration"], hour_weights)
+        weighted = annual_weights(headline, ["city", "penetration"], hour_weights)
         if "aadt_veh" in weighted.columns:
             weighted = weighted.with_columns(_vehicles=pl.col("aadt_veh") * 365.0 * pl.col("_year_share"))
         vehicles = "_vehicles" if "_vehicles" in weighted.columns else None
@@ -252,7 +257,7 @@ def evaluate(
         for hour in sorted(hour_ci["hour"].unique().to_list()) if hour_ci.height else []:
             part = hour_ci.filter(pl.col("hour") == hour).drop("hour")
             curve = _with_interval(curve, part, ["city", "penetration"], suffix=f"_{hour}")
-        annual_weighted = _annual_weights(all_weather, ["city", "penetration", "powertrain"], hour_weights)
+        annual_weighted = annual_weights(all_weather, ["city", "penetration", "powertrain"], hour_weights)
         powertrain_ci = bootstrap_effectiveness(
             annual_weighted, seed_matrix(chosen, default_co2, baseline=baseline) if "powertrain" in chosen.columns else matrix,
             ["city", "penetration", "powertrain"], weight="_weight", replicates=replicates, seed=seed + 2,
@@ -310,7 +315,7 @@ def _suite_effectiveness(bundle: Outcomes, chosen: pl.DataFrame, headline: pl.Da
                          replicates: int, seed: int) -> pl.DataFrame:
     """Annual E per suite and adoption level, with the controllers chosen under the default suite."""
     rows = []
-    weighted = _annual_weights(headline, ["city", "penetration"], hour_weights)
+    weighted = annual_weights(headline, ["city", "penetration"], hour_weights)
     for index, suite in enumerate(bundle.suites):
         co2 = bundle.seed_co2.filter(pl.col("suite") == suite)
         matrix = seed_matrix(chosen, co2, baseline=baseline)
@@ -369,7 +374,8 @@ def write_geojson(assessment: Assessment, approaches: pl.DataFrame, output: Path
     """``OUTPUT/intersections.geojson``: a point per intersection with its benefit per adoption level.
 
     Each feature's properties: ``intersection_id``, ``benefit_<level>`` (fraction, e.g.
-    ``benefit_10pct``), ``co2_saved_g_<level>``, ``aadt_veh``; approach geometry as extra
+    ``benefit_10pct``), ``co2_saved_g_<level>``, ``aadt_veh``, ``ceiling`` (with ``--ceiling``:
+    the signal-free ceiling, a fraction, default suite); approach geometry as extra
     ``LineString`` features (``kind: approach``) where the dataset gives it. Opens in QGIS or
     kepler.gl.
     """
@@ -390,6 +396,8 @@ def write_geojson(assessment: Assessment, approaches: pl.DataFrame, output: Path
                 continue
             properties: dict[str, Any] = {"intersection_id": str(intersection), "kind": "intersection",
                                           "aadt_veh": aadt.get(str(intersection))}
+            if "ceiling" in first:
+                properties["ceiling"] = first["ceiling"]
             for row in group.iter_rows(named=True):
                 label = f"{100 * row['penetration']:g}pct"
                 properties[f"benefit_{label}"] = row["benefit"]
@@ -401,7 +409,7 @@ def write_geojson(assessment: Assessment, approaches: pl.DataFrame, output: Path
     for intersection, lines in (geometry or {}).items():
         for approach, coordinates in lines.items():
             features.append({"type": "Feature", "properties": {"intersection_id": str(intersection), "approach": approach,
-                                                              "kind": "approach"},
+                                                              "kind": "approach", "geometry_source": "simulated network (schematic)"},
                              "geometry": {"type": "LineString", "coordinates": coordinates}})
     path = output / "intersections.geojson"
     temporary = output / ".intersections.geojson.tmp"
@@ -432,7 +440,8 @@ class Options:
     notes: tuple[str, ...] = ()
 
 
-def _resolve_profile(profile: str | Profile, seeds: int | None, max_intersections: int | None) -> Profile:
+def _resolve_profile(profile: str | Profile, seeds: int | None, max_intersections: int | None,
+                     ceiling: bool | None = None, adoption: Sequence[float] | None = None) -> Profile:
     if isinstance(profile, str):
         if profile not in PROFILES:
             raise ConfigError(f"unknown profile `{profile}`; allowed: {', '.join(PROFILES)}")
@@ -445,6 +454,13 @@ def _resolve_profile(profile: str | Profile, seeds: int | None, max_intersection
         if max_intersections < 1:
             raise ConfigError(f"max_intersections must be ≥ 1, got `{max_intersections}`")
         profile = replace(profile, max_intersections=max_intersections, cpu_budget_s=None)
+    if ceiling is not None:
+        profile = replace(profile, ceiling=bool(ceiling))
+    if adoption is not None:
+        levels = tuple(sorted({float(level) for level in adoption}))
+        if not levels or any(not 0 < level <= 1 for level in levels):
+            raise ConfigError(f"--adoption levels must be in (0, 1], got `{', '.join(str(a) for a in adoption) or 'none'}`")
+        profile = replace(profile, penetrations=levels)
     if not profile.inflow_increases_pct or profile.inflow_increases_pct[0] != 0:
         raise ConfigError("a profile's inflow increases must start at 0 (the nominal demand)")
     return profile
@@ -465,6 +481,8 @@ def validate_options(
     resume: bool = False,
     queue_statistic: str = "mean",
     constraint_rule: str = "paired",
+    ceiling: bool | None = None,
+    adoption: Sequence[float] | None = None,
 ) -> Options:
     """Check every option that can be checked before the first simulation (a typo costs seconds).
 
@@ -481,7 +499,7 @@ def validate_options(
     from ecorust.executor import BACKENDS
 
     notes: list[str] = []
-    profile = _resolve_profile(profile, seeds, max_intersections)
+    profile = _resolve_profile(profile, seeds, max_intersections, ceiling, adoption)
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be ≥ 1, got `{workers}` (leave it out for one per CPU core)")
     if executor not in BACKENDS:
@@ -665,28 +683,49 @@ def _seed(base_seed: int, city: str, intersection_id: str, hour: str) -> int:
     return (zlib.crc32(f"{city}/{intersection_id}/{hour}".encode()) ^ base_seed) & 0x3FFFFFFF
 
 
-def _default_candidates(notes: list[str], variants: Sequence[str] = ("pi1", "pi2")) -> list[str]:
-    """The default candidates: the profile's learned policies that have shipped files, ``plan``
-    when it is registered, and ``glosa``."""
+def _default_candidates(notes: list[str], variants: Sequence[str] = ("pi1", "pi2"), plan: bool = True) -> list[str]:
+    """The default candidates: the profile's learned policies that drive some partition,
+    ``plan`` when it is registered (and the profile has it), and ``glosa``."""
     from ecorust.control import available_controllers
 
     candidates = [c for c in _learned_candidates(notes) if c.rsplit(":", 1)[-1] in variants]
     if "plan" in available_controllers():
-        candidates.append("plan")
+        if plan:
+            candidates.append("plan")
+        else:
+            notes.append("`plan` is not a default candidate of this profile (it has not beaten glosa on real "
+                         "intersections yet; see `ecorust.assess.profiles.Profile.plan_candidate`): "
+                         "add it with --controller plan.")
     candidates.append("glosa")
     return candidates
 
 
 def _learned_candidates(notes: list[str]) -> list[str]:
-    """The learned-policy candidates ``policy:auto:pi1``/``pi2`` that have shipped policies."""
+    """The learned-policy candidates ``policy:auto:pi1``/``pi2`` that would drive some partition.
+
+    ``policy:auto`` uses a shipped policy only where ``selection.json`` lists its partition and
+    drives every other partition with ``plan``; a variant with no selected partition is therefore
+    the ``plan`` controller under another name, and simulating it would double the most expensive
+    candidate for identical trajectories. Such a variant is left out with a note.
+    """
     try:
-        from ecorust.rl.controller import POLICY_DATA
+        from ecorust.rl.controller import POLICY_DATA, shipped_partitions
     except ImportError as error:
         notes.append(f"Learned policies unavailable ({error}); candidates are the model-based baselines only.")
         return []
-    variants = [variant for variant in ("pi1", "pi2") if any(Path(POLICY_DATA).glob(f"*/{variant}/policy.json"))]
-    if not variants:
+    trained = [variant for variant in ("pi1", "pi2") if any(Path(POLICY_DATA).glob(f"*/{variant}/policy.json"))]
+    if not trained:
         notes.append(f"No trained policy in `{POLICY_DATA}`; candidates are the model-based baselines only.")
+        return []
+    selected = shipped_partitions(POLICY_DATA)
+    variants = [variant for variant in trained if selected.get(variant)]
+    idle = [variant for variant in trained if variant not in variants]
+    if idle:
+        notes.append(
+            f"Shipped policies {', '.join(idle)} are selected for no partition (`{Path(POLICY_DATA) / 'selection.json'}`), "
+            "so `policy:auto` would drive every vehicle with `plan`: left out of the default candidates "
+            "(name them with --controller to run them anyway)."
+        )
     return [f"policy:auto:{variant}" for variant in variants]
 
 
@@ -799,6 +838,8 @@ class Enumerated:
     scenarios: pl.DataFrame
     conditions: tuple[tuple[str, float, float], ...]
     powertrains: tuple[tuple[str, float, float], ...]
+    headline_conditions: tuple[tuple[str, float, float], ...] | None = None
+    """The conditions of the headline block (all-weather average), scored under the other suites."""
 
 
 def enumerate_stage(approaches: pl.DataFrame, profile: Profile, climate, city: str, seed: int) -> Enumerated:
@@ -826,7 +867,12 @@ def enumerate_stage(approaches: pl.DataFrame, profile: Profile, climate, city: s
     conditions = tuple(climates.select("condition", "temperature_c", "humidity_pct").iter_rows())
     powertrain_names = sorted(scenarios["powertrain"].unique().to_list())
     powertrains = tuple((name, *POWERTRAIN_MIX[name]) for name in powertrain_names)
-    return Enumerated(scenario_set=scenario_set, scenarios=scenarios, conditions=conditions, powertrains=powertrains)
+    # The other suites are compared on the headline block only (all-weather average, today's fleet).
+    headline = _headline(scenarios)
+    used = set(headline["condition"].unique().to_list())
+    headline_conditions = tuple(c for c in conditions if c[0] in used)
+    return Enumerated(scenario_set=scenario_set, scenarios=scenarios, conditions=conditions, powertrains=powertrains,
+                      headline_conditions=headline_conditions)
 
 
 def _idm_source(profile: Profile) -> str | None:
@@ -850,7 +896,9 @@ def make_tasks(
     idm = _idm_source(profile)
     tasks = []
     for intersection, runs in runs_of.items():
-        folder = data.intersection_dir(intersection) if data.kind == "intersectionzoo" else None
+        # The published network where the dataset ships one (an IntersectionZoo city folder, or the
+        # embedded Salt Lake City), as `ecorust simulate --network auto` does; else ecorust builds it.
+        folder = data.intersection_dir(intersection)
         for run in runs:
             tasks.append(
                 SimulationTask(
@@ -861,6 +909,7 @@ def make_tasks(
                     intersection_dir=str(folder) if folder is not None else None,
                     warmup_steps=profile.warmup_steps, horizon_steps=profile.horizon_steps, score=run.score,
                     conditions=enumerated.conditions, powertrains=enumerated.powertrains, suites=tuple(suites),
+                    secondary_conditions=enumerated.headline_conditions,
                     scoring_mode=profile.scoring_mode, safety=run.safety, idm=idm,
                 )
             )
@@ -933,8 +982,12 @@ def simulate_stage(tasks: Sequence[SimulationTask], folder: Path, options: Optio
     return runs, emissions, failures, report
 
 
-def _gated_stress(runs: pl.DataFrame, profile: Profile, intersections: Sequence[str], rule: str) -> dict[str, list[Run]]:
-    """Stress runs of the candidate keys that pass the throughput and waiting-time tests."""
+def _gated_stress(runs: pl.DataFrame, profile: Profile, intersections: Sequence[str], rule: str,
+                  emissions: pl.DataFrame | None = None, suite: str | None = None) -> dict[str, list[Run]]:
+    """Stress runs of the candidate keys that pass the throughput and waiting-time tests and,
+    with ``emissions``, emit less than the baseline (seed mean, suite ``suite``) under at least
+    one scored (powertrain, condition): the selection never chooses any other candidate, so
+    its queue at raised inflow decides nothing."""
     if runs.is_empty():
         return {}
     nominal = runs.filter(pl.col("inflow_increase_pct") == 0).with_columns(pl.col("penetration").round(6))
@@ -949,12 +1002,50 @@ def _gated_stress(runs: pl.DataFrame, profile: Profile, intersections: Sequence[
     ).with_columns(run_group=pl.format("{}|{}|{}", "intersection_id", "hour", "penetration"))
     tests = paired_tests(seeds, rule=rule)
     passing = tests.filter(pl.col("passes_throughput") & pl.col("passes_wait"))
+    if emissions is not None and not emissions.is_empty():
+        cleaner = _cleaner_keys(emissions, suite).select(
+            pl.format("{}|{}|{}", "intersection_id", "hour", "penetration").alias("run_group"), "controller"
+        )
+        passing = passing.join(cleaner, on=["run_group", "controller"], how="semi")
     planned: dict[str, list[Run]] = {}
     for run_group, controller in passing.select("run_group", "controller").iter_rows():
         intersection, hour, penetration = run_group.split("|")
         planned.setdefault(intersection, []).extend(stress_runs(profile, hour, controller, float(penetration)))
     return {i: sorted(planned[i], key=lambda r: (r.hour, r.penetration, r.controller, r.inflow_increase_pct, r.replicate))
             for i in intersections if i in planned}
+
+
+def _cleaner_keys(emissions: pl.DataFrame, suite: str | None) -> pl.DataFrame:
+    """``intersection_id, hour, penetration, controller`` of the candidates whose seed-mean CO2
+    per vehicle is below the baseline's in at least one (powertrain, condition) of the key
+    (nominal runs; penetration rounded to 6 decimals)."""
+    scored = emissions.filter(pl.col("inflow_increase_pct") == 0).with_columns(pl.col("penetration").round(6))
+    if suite is not None and "suite" in scored.columns:
+        scored = scored.filter(pl.col("suite") == suite)
+    means = scored.group_by("intersection_id", "hour", "penetration", "controller", "powertrain", "condition").agg(
+        co2=pl.col("co2_g_per_vehicle").mean()
+    )
+    base = means.filter(pl.col("controller") == BASELINE).select(
+        "intersection_id", "hour", "powertrain", "condition", base_co2="co2"
+    )
+    return (
+        means.filter(pl.col("controller") != BASELINE)
+        .join(base, on=["intersection_id", "hour", "powertrain", "condition"], how="inner")
+        .filter(pl.col("co2") < pl.col("base_co2"))
+        .select("intersection_id", "hour", "penetration", "controller")
+        .unique()
+    )
+
+
+def _unstressed(emissions: pl.DataFrame, suite: str) -> pl.DataFrame:
+    """Outcome ``run_group, controller`` of the candidates left out of the stress runs because
+    they emit no less than the baseline anywhere in their key (see :func:`_gated_stress`)."""
+    scored = emissions.filter((pl.col("inflow_increase_pct") == 0) & (pl.col("controller") != BASELINE))
+    keys = scored.select("intersection_id", "hour", pl.col("penetration").round(6), "controller").unique()
+    return keys.join(_cleaner_keys(emissions, suite), on=["intersection_id", "hour", "penetration", "controller"],
+                     how="anti").select(
+        pl.format("{}/{}/p{}", "intersection_id", "hour", "penetration").alias("run_group"), "controller"
+    )
 
 
 CHECK_VEHICLE = (21, "gas", 2015)
@@ -1046,14 +1137,67 @@ def provenance(options: Options, candidates: Sequence[str], seed: int) -> dict[s
     return info
 
 
+EARTH_RADIUS_M = 6_371_008.8
+"""Mean Earth radius (IUGG), for placing network metres around an intersection's coordinates."""
+
+
 def _approach_geometry(loaded: Loaded, ids: Sequence[str]) -> dict[str, dict[str, list]]:
-    """Approach polylines (lon, lat) where the dataset gives them (IntersectionZoo networks with a
-    geographic projection); empty otherwise."""
-    return {}
+    """Approach polylines (lon, lat) of the intersections whose SUMO network the dataset ships.
+
+    IntersectionZoo's networks are in local metres without a geographic projection
+    (``projParameter="!"``) and schematic: one straight leg per approach of the approach table,
+    with its length, on the network's axes. Each approach edge ``<leg>2TL``'s first lane is
+    placed around the intersection's published latitude/longitude (the junction ``TL`` at that
+    point, x east and y north, equirectangular offsets) — a picture of the simulated legs, not a
+    survey of the streets. Synthetic datasets (no network) give no geometry.
+    """
+    import math
+    import xml.etree.ElementTree as ElementTree
+
+    data = loaded.dataset
+    if not {"latitude", "longitude"} <= set(loaded.approaches.columns):
+        return {}
+    where = {
+        str(i): (lat, lon)
+        for i, lat, lon in loaded.approaches.select(
+            pl.col("intersection_id").cast(pl.String), "latitude", "longitude"
+        ).unique("intersection_id").iter_rows()
+        if lat is not None and lon is not None
+    }
+    out: dict[str, dict[str, list]] = {}
+    for intersection in ids:
+        folder = data.intersection_dir(intersection)
+        if folder is None or str(intersection) not in where:
+            continue
+        lat0, lon0 = where[str(intersection)]
+        centre, shapes, edge = None, {}, None
+        try:
+            for event, element in ElementTree.iterparse(folder / "net.net.xml", events=("start", "end")):
+                if event == "start" and element.tag == "edge":
+                    edge = element.get("id", "")
+                elif event == "start" and element.tag == "lane" and edge and edge.endswith("2TL") and edge not in shapes:
+                    shapes[edge] = [tuple(float(v) for v in point.split(",")[:2]) for point in element.get("shape", "").split()]
+                elif event == "end" and element.tag == "junction" and element.get("id") == "TL":
+                    centre = (float(element.get("x", "nan")), float(element.get("y", "nan")))
+                if event == "end" and element.tag in ("edge", "junction"):
+                    edge = None if element.tag == "edge" else edge
+                    element.clear()
+        except (OSError, ElementTree.ParseError, ValueError) as error:
+            log.warning("no approach geometry for intersection %s (%s: %s)", intersection, folder / "net.net.xml", error)
+            continue
+        if centre is None or not shapes:
+            continue
+        scale_lat = 180 / (math.pi * EARTH_RADIUS_M)
+        scale_lon = scale_lat / math.cos(math.radians(lat0))
+        out[str(intersection)] = {
+            edge[: -len("2TL")]: [[lon0 + (x - centre[0]) * scale_lon, lat0 + (y - centre[1]) * scale_lat] for x, y in points]
+            for edge, points in sorted(shapes.items()) if len(points) >= 2
+        }
+    return out
 
 
 def assess_impact(
-    dataset: str | os.PathLike[str] = "sample-city",
+    dataset: str | os.PathLike[str] = "salt-lake-city",
     *,
     output: str | os.PathLike[str] = "ecorust-out",
     profile: str | Profile = "quick",
@@ -1071,6 +1215,8 @@ def assess_impact(
     report: bool = True,
     queue_statistic: str = "mean",
     constraint_rule: str = "paired",
+    ceiling: bool | None = None,
+    adoption: Sequence[float] | None = None,
     progress: Progress | None = None,
 ) -> Assessment:
     """Run the impact assessment of a dataset end to end (``ecorust assess``).
@@ -1111,6 +1257,12 @@ def assess_impact(
         (:func:`~ecorust.assess.outcomes.build_outcomes`).
     constraint_rule
         ``paired`` (default) or ``strict`` (:mod:`ecorust.assess.constraints`).
+    ceiling
+        Run the signal-free ceiling (:mod:`ecorust.assess.ceiling`: tables ``ceiling`` and
+        ``ceiling_by_intersection``, a ``ceiling`` column in ``spatial``); default: the profile's.
+    adoption
+        Adoption levels (fractions in (0, 1]) instead of the profile's (e.g. ``[1.0]`` to run
+        ``--profile full`` at one level).
     progress
         Stage progress callback (the CLI draws rich progress bars from it).
 
@@ -1136,7 +1288,7 @@ def assess_impact(
     options = validate_options(
         profile=profile, seeds=seeds, max_intersections=max_intersections, controllers=controllers, suites=suite,
         workers=workers, executor=executor, address=address, output=output, overwrite=overwrite, resume=resume,
-        queue_statistic=queue_statistic, constraint_rule=constraint_rule,
+        queue_statistic=queue_statistic, constraint_rule=constraint_rule, ceiling=ceiling, adoption=adoption,
     )
     profile, output = options.profile, options.output
     notes = list(options.notes)
@@ -1146,7 +1298,7 @@ def assess_impact(
     _stage(progress, "load", 0, 1)
     stage_started = time.perf_counter()
     loaded = load_stage(dataset, skip_invalid, notes)
-    candidates = list(options.controllers) if options.controllers is not None else _default_candidates(notes, profile.learned_variants)
+    candidates = list(options.controllers) if options.controllers is not None else _default_candidates(notes, profile.learned_variants, profile.plan_candidate)
     candidates = [c for c in candidates if c != BASELINE]
     if not candidates:
         raise ConfigError("no candidate controller to assess against the baseline")
@@ -1189,13 +1341,14 @@ def assess_impact(
             len(stress_runs(profile, r.hour, r.controller, r.penetration))
             for runs in nominal_runs.values() for r in runs if r.controller != BASELINE and r.replicate == 0
         )
+    held_tasks = ceiling_tasks(tasks, enumerated.headline_conditions) if profile.ceiling else []
     stress_probe = Run(hour=profile.hours[0], controller="glosa", penetration=1.0, inflow_increase_pct=1.0, replicate=0,
                        score=False, safety=False)
     estimate_s = (
-        sum(_task_cost_s(profile, t) for t in tasks)
+        sum(_task_cost_s(profile, t) for t in [*tasks, *held_tasks])
         + expected_stress * run_cost_s(profile, stress_probe)
     ) / options.workers + FIXED_CPU_S / min(options.workers, 2)
-    total_runs = len(tasks) + expected_stress
+    total_runs = len(tasks) + expected_stress + len(held_tasks)
     log.info("%d simulations on %d worker(s); estimated %.0f s", total_runs, options.workers, estimate_s)
     _stage(progress, "plan", total_runs, round(estimate_s))
     for line in missing_policies:
@@ -1216,7 +1369,7 @@ def assess_impact(
     report_stress = None
     if profile.stress_gate and len(profile.inflow_increases_pct) > 1:
         stage_started = time.perf_counter()
-        planned = _gated_stress(runs, profile, chosen_ids, constraint_rule)
+        planned = _gated_stress(runs, profile, chosen_ids, constraint_rule, emissions, options.suites[0])
         stress_tasks = make_tasks(planned, loaded, approaches, profile, enumerated, options.suites, seed)
         stress_count = len(stress_tasks)
         stress_runs_table, _, stress_failures, report_stress = simulate_stage(
@@ -1228,7 +1381,20 @@ def assess_impact(
         if stress_failures.height:
             failures = pl.concat([failures, stress_failures], how="diagonal_relaxed")
         timed("stress", stage_started)
-    _stage(progress, "simulate", len(tasks) + stress_count, len(tasks) + stress_count)
+
+    # 5b. the signal-free ceiling (human drivers, each signal group held green in turn)
+    held_emissions, report_ceiling = pl.DataFrame(), None
+    if held_tasks:
+        stage_started = time.perf_counter()
+        _, held_emissions, held_failures, report_ceiling = simulate_stage(
+            held_tasks, output / "ceiling", options, resume, progress, "simulate", offset=len(tasks) + stress_count,
+            total=len(tasks) + stress_count + len(held_tasks),
+        )
+        if held_failures.height:
+            failures = pl.concat([failures, held_failures], how="diagonal_relaxed")
+        timed("ceiling", stage_started)
+    simulated = len(tasks) + stress_count + len(held_tasks)
+    _stage(progress, "simulate", simulated, simulated)
 
     # 6. outcomes, selection and analyses
     _stage(progress, "analyse", 0, 1)
@@ -1237,16 +1403,20 @@ def assess_impact(
         runs, emissions, enumerated.scenarios, intersection_features(approaches), queue_statistic=queue_statistic,
         suites=options.suites,
     )
-    assessment = evaluate(outcomes, compliance_target=profile.compliance_target, constraint_rule=constraint_rule, seed=seed)
+    unstressed = _unstressed(emissions, options.suites[0]) if profile.stress_gate else None
+    assessment = evaluate(outcomes, compliance_target=profile.compliance_target, constraint_rule=constraint_rule, seed=seed,
+                          unstressed=unstressed)
     assessment.tables["failures"] = failures.select(
         "chunk_id", "item_key", "error_type", pl.col("message").str.slice(0, 300)
     ) if failures.height else failures
     assessment.tables["runs"] = runs
     assessment.tables["suite_check"] = suite_checks(options.suites)
+    if held_emissions.height:
+        _add_ceiling(assessment, outcomes, held_emissions, options.suites, seed)
     timed("analyse", stage_started)
     _stage(progress, "analyse", 1, 1)
     backlog = _backlog(runs)
-    reports = [r for r in (report_nominal, report_stress) if r is not None]
+    reports = [r for r in (report_nominal, report_stress, report_ceiling) if r is not None]
     assessment.summary.update(
         {
             "dataset": loaded.dataset.name,
@@ -1265,8 +1435,9 @@ def assess_impact(
             "workers": options.workers,
             "queue_statistic": queue_statistic,
             "simulations": int(runs.height),
-            "simulations_planned": len(tasks) + stress_count,
+            "simulations_planned": len(tasks) + stress_count + len(held_tasks),
             "stress_simulations": stress_count,
+            "ceiling_simulations": len(held_tasks),
             "simulations_failed": int(failures["item_key"].n_unique()) if failures.height else 0,
             "chunks": sum(r.chunks_total for r in reports),
             "chunks_resumed": sum(r.chunks_skipped for r in reports),
@@ -1295,6 +1466,24 @@ def assess_impact(
     assessment.summary["wall_s"] = time.perf_counter() - started
     _write_summary(assessment.summary, output)
     return assessment
+
+
+def _add_ceiling(assessment: Assessment, outcomes: Outcomes, held: pl.DataFrame, suites: Sequence[str], seed: int) -> None:
+    """The ceiling tables, a ``ceiling`` column in ``spatial``, and the summary's ``ceiling`` rows."""
+    headline = _headline(assessment.selection.chosen)
+    city, per_intersection = ceiling_tables(
+        headline, outcomes.seed_co2, held, suites, hour_weights=DEFAULT_HOUR_WEIGHTS,
+        effectiveness=assessment.tables.get("suite_effectiveness"), seed=seed,
+    )
+    assessment.tables["ceiling"] = city
+    assessment.tables["ceiling_by_intersection"] = per_intersection
+    spatial = assessment.tables.get("spatial", pl.DataFrame())
+    if spatial.height and per_intersection.height and "intersection_id" in spatial.columns:
+        assessment.tables["spatial"] = spatial.join(
+            per_intersection.select(pl.col("intersection_id").cast(spatial.schema["intersection_id"]), "ceiling"),
+            on="intersection_id", how="left",
+        )
+    assessment.summary["ceiling"] = city.to_dicts() if city.height else []
 
 
 def _backlog(runs: pl.DataFrame) -> dict[str, Any]:

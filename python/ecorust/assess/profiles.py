@@ -65,6 +65,17 @@ class Profile:
         :func:`ecorust.sumo.vehicles.load_idm_distribution`).
     learned_variants
         The shipped policy variants (``pi1``, ``pi2``) among the default candidates.
+    plan_candidate
+        ``plan`` among the default candidates (when registered). The quick profile leaves it
+        out: measured on 6 Salt Lake City intersections × 2 seeds (600 steps, 100 % adoption,
+        neuralmoves) it never emitted less than ``glosa`` (E 1.2 % [−1.6, 3.7] against 6.8 %
+        [3.5, 10.4]) at twice glosa's CPU, so it would double the quick run without changing
+        the choice; ``--controller plan`` adds it.
+    ceiling
+        Also run the signal-free ceiling (:mod:`ecorust.assess.ceiling`): per baseline run, one
+        human run per signal group with that group held green (``--ceiling``; on in the ``full``
+        and ``study-faithful`` profiles, where it adds about a tenth; the quick profile leaves it
+        out: on Salt Lake City it would add about half).
     description
         One line for the CLI help.
     """
@@ -88,6 +99,8 @@ class Profile:
     scoring_mode: str = "lut"
     idm: str | None = None
     learned_variants: tuple[str, ...] = ("pi1", "pi2")
+    plan_candidate: bool = True
+    ceiling: bool = False
     description: str = ""
 
 
@@ -107,19 +120,19 @@ PROFILES: dict[str, Profile] = {
         name="quick", max_intersections=None, penetrations=(0.1, 0.2, 0.5, 1.0), hours=("peak", "off_peak"),
         seeds=3, warmup_steps=50, horizon_steps=400, inflow_increases_pct=(0.0, 25.0), stress_seeds=1,
         safety_hours=("peak",), safety_share=1 / 3, suites=("neuralmoves", "study", "hbefa4"),
-        learned_variants=("pi1",),
+        learned_variants=("pi1",), plan_candidate=False,
         description="every intersection, 3 seeds, 200 s measured, both hours, every adoption level (default)",
     ),
     "full": Profile(
         name="full", max_intersections=None, penetrations=(0.1, 0.2, 0.5, 1.0), hours=("peak", "off_peak"),
         seeds=5, warmup_steps=50, horizon_steps=1500, inflow_increases_pct=(0.0, 10.0, 20.0, 30.0, 40.0, 50.0),
-        stress_seeds=5, suites=("neuralmoves", "study", "hbefa4"),
+        stress_seeds=5, suites=("neuralmoves", "study", "hbefa4"), ceiling=True,
         description="the study's settings: 5 seeds, 750 s, full stress grid, safety on every intersection",
     ),
     "study-faithful": Profile(
         name="study-faithful", max_intersections=None, penetrations=(0.1, 0.2, 0.5, 1.0), hours=("peak", "off_peak"),
         seeds=5, warmup_steps=50, horizon_steps=1500, inflow_increases_pct=(0.0, 10.0, 20.0, 30.0, 40.0, 50.0),
-        stress_seeds=5, suites=("study", "neuralmoves", "hbefa4"), idm="intersectionzoo",
+        stress_seeds=5, suites=("study", "neuralmoves", "hbefa4"), idm="intersectionzoo", ceiling=True,
         description="the study's modelling choices in one place: its suite (with floor) as the default, its IDM "
                     "posterior, 1,500 steps, 50 warm-up, 5 seeds",
     ),
@@ -158,17 +171,22 @@ class Run:
                 f"/r{self.inflow_increase_pct:g}")
 
 
-# CPU seconds of one run of 650 steps (50 warm-up + 600), measured on this project's 2-core
-# machine at a load of ≈ 0.5 with the worker's network cache (bench/assess.py prints the measured
-# values of a run next to these; see bench/README.md): a model-based controller (SUMO with no
-# Python per step, plus scoring under three suites: human 1.0 s, glosa 1.3 s for 450 steps), a
-# learned policy (observations and inference every step; 2.4× a human run under load), the SSM
-# safety device (+2.1 s for 450 steps); plus the fixed cost of a run (demand, routes, start-up,
-# reading the outputs), and of the job (imports, workers, suites, analysis, report).
-RUN_CPU_S = {"model": 1.3, "learned": 3.5}
-SAFETY_CPU_S = 3.0
-START_CPU_S = 0.25
-FIXED_CPU_S = 40.0
+# CPU seconds of one run of 650 steps (50 warm-up + 600), fitted to the per-kind CPU of a full
+# quick-profile run on the sample city (`bench/assess.py --profile quick`, 24 intersections, 881
+# runs, 2 workers, load ≈ 1–2.5, 2026-12-16, after the lookup-table cache fix; bench/README.md):
+# a model-based controller (SUMO with no Python per step, plus scoring: 0.96 CPU-s for 450
+# steps), a learned policy (observations and inference every step), the SSM safety device
+# (+2.5 CPU-s for 450 steps: 3.47 with it); `plan` costs the model run plus its per-step loop and
+# its plans, in proportion to the controlled share (measured 1.5 CPU-s at 10 % and 3.2 at 100 %
+# for 450 steps); a stress run grows with its inflow factor (0.99 CPU-s at +25 %, unscored); plus
+# the fixed cost of a run (demand, routes, start-up, reading the outputs), and of the job
+# (imports, worker start-up, suites, analysis and report).
+RUN_CPU_S = {"model": 1.1, "learned": 3.5}
+PLAN_CPU_S = (0.8, 2.8)
+"""``plan``: CPU seconds per 650 steps on top of a model-based run, ``a + b × penetration``."""
+SAFETY_CPU_S = 3.65
+START_CPU_S = 0.2
+FIXED_CPU_S = 30.0
 """Start-up of the job: imports, worker processes, loading the suites, analysis and report."""
 
 
@@ -176,7 +194,10 @@ def run_cost_s(profile: Profile, run: Run) -> float:
     """Estimated CPU seconds of one planned run (for the budget and the printed estimate)."""
     scale = (profile.warmup_steps + profile.horizon_steps) / 650
     kind = "learned" if run.controller.startswith("policy") else "model"
-    return START_CPU_S + scale * (RUN_CPU_S[kind] + (SAFETY_CPU_S if run.safety else 0.0))
+    cost = RUN_CPU_S[kind] + (SAFETY_CPU_S if run.safety else 0.0)
+    if run.controller == "plan" or run.controller.startswith("plan:"):
+        cost += PLAN_CPU_S[0] + PLAN_CPU_S[1] * run.penetration
+    return START_CPU_S + scale * cost * (1 + run.inflow_increase_pct / 100)
 
 
 def pick_intersections(ids: list, count: int | None) -> list:

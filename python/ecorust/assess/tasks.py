@@ -28,7 +28,7 @@ import polars as pl
 
 from ecorust import conventions
 
-__all__ = ["BASELINE", "SimulationTask", "run_simulation_task"]
+__all__ = ["BASELINE", "SimulationTask", "held_groups", "ice_powertrains", "run_simulation_task"]
 
 BASELINE = "human"
 """The baseline controller: every vehicle driven by the human-driver model."""
@@ -62,6 +62,14 @@ class SimulationTask:
         slower, so the pipeline records it on a sample of the nominal runs only.
     idm
         Human-driver IDM source (``Scenario.idm_source``); ``None`` keeps the simulator's default.
+    secondary_conditions
+        Conditions scored under the suites after the first (``None``: all of ``conditions``).
+        The other suites are a sensitivity analysis of the headline (all-weather average,
+        today's fleet), so they score those conditions and the ``ice`` powertrain only.
+    held_group
+        A run of the signal-free ceiling (:mod:`ecorust.sumo.ceiling`): the legs of the signal
+        group held green for the whole run, the others red; only the vehicles that enter from
+        those legs are scored. ``None``: the intersection's own signal program.
     """
 
     run_id: str
@@ -84,6 +92,8 @@ class SimulationTask:
     scoring_mode: str = "lut"
     safety: bool = True
     idm: str | None = None
+    secondary_conditions: tuple[tuple[str, float, float], ...] | None = None
+    held_group: tuple[str, ...] | None = None
 
     def key(self) -> str:
         return self.run_id
@@ -99,6 +109,25 @@ def _suite(name: str):
     from ecorust.emissions import load_suite
 
     return load_suite(name)
+
+
+_LUT_OWNER: list[tuple[str, str]] = []
+"""The intersection whose lookup tables this worker's suites hold."""
+
+
+def _own_lookup_tables(task: SimulationTask) -> None:
+    """Empty the suites' ``lut`` caches when the worker moves on to another intersection.
+
+    The tables of an intersection (its fleet's models × grade bins × climates) are reused by all
+    its runs (tasks are chunked by intersection) and rarely by the next intersection's; kept for
+    a whole city they grew to 5.4 GB resident in one worker (Salt Lake City, 40 intersections,
+    2026-12-16), so a worker keeps one intersection's.
+    """
+    owner = (task.city, task.intersection_id)
+    if _LUT_OWNER and _LUT_OWNER[0] != owner:
+        for name in task.suites:
+            _suite(name).clear_lut()
+    _LUT_OWNER[:] = [owner]
 
 
 def _scenario_of(task: SimulationTask):
@@ -123,7 +152,24 @@ def _scenario_of(task: SimulationTask):
         scenario = replace(scenario, idm_source=task.idm)
     if task.inflow_increase_pct:
         scenario = replace(scenario.with_inflow_scaled(1 + task.inflow_increase_pct / 100), key=task.run_id)
+    if task.held_group is not None:
+        from ecorust.exceptions import ConfigError
+        from ecorust.sumo.ceiling import held_green_scenarios
+
+        variants = {tuple(group): variant for group, variant in held_green_scenarios(scenario)}
+        if tuple(task.held_group) not in variants:
+            raise ConfigError(f"run `{task.run_id}`: no signal group of legs {', '.join(task.held_group)} "
+                              f"(groups: {'; '.join(' '.join(g) for g in variants)})")
+        scenario = replace(variants[tuple(task.held_group)], key=task.run_id)
     return scenario
+
+
+def held_groups(task: SimulationTask) -> list[tuple[str, ...]]:
+    """The signal groups of a task's intersection (:func:`ecorust.sumo.ceiling.held_green_scenarios`):
+    one ceiling run per group holds it green."""
+    from ecorust.sumo.ceiling import held_green_scenarios
+
+    return [tuple(group) for group, _ in held_green_scenarios(_scenario_of(replace(task, held_group=None)))]
 
 
 _NETWORKS: dict[str, Path] = {}
@@ -190,6 +236,12 @@ def _metric(metrics: dict[str, Any], name: str) -> float | None:
         return None
 
 
+def ice_powertrains(powertrains: tuple[tuple[str, float, float], ...]) -> tuple[tuple[str, float, float], ...]:
+    """The variants of ``(name, electric share, hybrid share)`` with no electric or hybrid share
+    (today's fleet), or the first variant when there is none."""
+    return tuple(p for p in powertrains if p[1] <= 0 and p[2] <= 0) or powertrains[:1]
+
+
 def _powertrain_variant(trajectories: pl.DataFrame, electric_share: float, hybrid_share: float) -> pl.DataFrame:
     """Reassign fuels for a powertrain variant, per vehicle, deterministically (hash of the id)."""
     if electric_share <= 0 and hybrid_share <= 0:
@@ -238,24 +290,37 @@ _SAFETY_COLUMNS = ("conflicts", "ttc_s", "pet_s", "max_speed_mps", "speed_differ
 
 
 def score_run(result, task: SimulationTask, dt: float) -> pl.DataFrame:
-    """CO2 of one run under every (suite, powertrain, condition) of ``task``.
+    """CO2 of one run under every (suite, powertrain, condition) of ``task`` (the suites after
+    the first: the ``ice`` powertrain and ``task.secondary_conditions`` only).
 
     Returns
     -------
     polars.DataFrame
         ``suite, powertrain, condition, co2_g`` (all vehicle-steps), ``co2_g_per_vehicle`` (the
         one definition, :func:`ecorust.sumo.metrics.co2_per_vehicle`), ``vehicles_complete``,
-        ``vehicles_seen``.
+        ``vehicles_seen``. A ceiling run (``task.held_group``) counts the vehicles of the legs
+        held green only.
     """
     from ecorust.sumo.metrics import complete_vehicle_ids, co2_per_vehicle
 
-    conditions = pl.DataFrame(list(task.conditions), schema=["condition", "temperature_c", "humidity_pct"], orient="row")
     trajectories = result.trajectories
     complete = complete_vehicle_ids(result)
+    if task.held_group is not None:
+        # A ceiling run: the vehicles of the legs held green (the others met a red that never ends).
+        entered = result.vehicles.filter(pl.col("origin").is_in(list(task.held_group)))["vehicle_id"].cast(pl.String)
+        complete = complete.filter(complete.is_in(entered.implode()))
+        trajectories = trajectories.filter(pl.col("vehicle_id").cast(pl.String).is_in(entered.implode()))
     scored = []
-    for suite_name in task.suites:
+    combos = []
+    for index, suite_name in enumerate(task.suites):
         suite = _suite(suite_name)
-        for name, electric_share, hybrid_share in task.powertrains:
+        rows, powertrains = task.conditions, task.powertrains
+        if index > 0:
+            rows = task.secondary_conditions if task.secondary_conditions is not None else rows
+            powertrains = ice_powertrains(powertrains)
+        conditions = pl.DataFrame(list(rows), schema=["condition", "temperature_c", "humidity_pct"], orient="row")
+        combos += [(suite_name, p, c) for p, _, _ in powertrains for c, _, _ in rows]
+        for name, electric_share, hybrid_share in powertrains:
             if trajectories.height == 0:
                 per_vehicle = conditions.select("condition").with_columns(
                     vehicle_id=pl.lit(None, pl.String), co2_g=pl.lit(0.0)
@@ -271,10 +336,7 @@ def score_run(result, task: SimulationTask, dt: float) -> pl.DataFrame:
     frame = pl.concat(scored, how="vertical_relaxed")
     table = co2_per_vehicle(frame, complete, by=("suite", "powertrain", "condition"))
     # Groups with no scored vehicle at all (an empty run) still get their row.
-    keys = pl.DataFrame(
-        [(s, p, c) for s in task.suites for p, _, _ in task.powertrains for c, _, _ in task.conditions],
-        schema=["suite", "powertrain", "condition"], orient="row",
-    )
+    keys = pl.DataFrame(combos, schema=["suite", "powertrain", "condition"], orient="row")
     return keys.join(table, on=["suite", "powertrain", "condition"], how="left").with_columns(
         pl.col("co2_g").fill_null(0.0), pl.col("vehicles_complete").fill_null(0), pl.col("vehicles_seen").fill_null(0)
     )
@@ -285,6 +347,22 @@ class _BacklogFilter(logging.Filter):
 
     def filter(self, record: logging.LogRecord) -> bool:
         return "never inserted" not in str(record.msg)
+
+
+class _OnceFilter(logging.Filter):
+    """Lets each distinct message through once per worker process (a dataset warning about an
+    intersection would otherwise repeat for each of its runs)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if message in self.seen:
+            return False
+        self.seen.add(message)
+        return True
 
 
 def run_simulation_task(task: SimulationTask) -> dict[str, pl.DataFrame]:
@@ -307,6 +385,9 @@ def run_simulation_task(task: SimulationTask) -> dict[str, pl.DataFrame]:
     simulation_log = logging.getLogger("ecorust.sumo.simulation")
     if not any(isinstance(f, _BacklogFilter) for f in simulation_log.filters):
         simulation_log.addFilter(_BacklogFilter())
+    scenario_log = logging.getLogger("ecorust.sumo.scenario")
+    if not any(isinstance(f, _OnceFilter) for f in scenario_log.filters):
+        scenario_log.addFilter(_OnceFilter())
     started = time.perf_counter()
     cpu_started = _cpu_s()
     scenario = _scenario_of(task)
@@ -325,6 +406,8 @@ def run_simulation_task(task: SimulationTask) -> dict[str, pl.DataFrame]:
         "seed": task.seed,
         "inflow_increase_pct": task.inflow_increase_pct,
     }
+    if task.held_group is not None:
+        identity["held_group"] = " ".join(task.held_group)
     run_row: dict[str, Any] = {**identity, **{column: _metric(metrics, name) for column, name in _RUN_METRICS.items()}}
     run_row["vehicles"] = float(trajectories["vehicle_id"].n_unique()) if trajectories.height else 0.0
     run_row["vehicle_steps"] = float(trajectories.height)
@@ -334,6 +417,7 @@ def run_simulation_task(task: SimulationTask) -> dict[str, pl.DataFrame]:
             run_row[name] = None
     tables = {}
     if task.score:
+        _own_lookup_tables(task)
         emissions = score_run(result, task, float(scenario.step_s))
         tables["emissions"] = emissions.with_columns(
             **{name: pl.lit(value) for name, value in identity.items()}

@@ -16,7 +16,6 @@ from ecorust.calibration.trajectories import (
     Observations,
     build_observations,
     convert_citysim,
-    read_table,
 )
 
 __all__ = [
@@ -32,7 +31,6 @@ __all__ = [
     "calibrate_idm",
     "convert_citysim",
     "idm_acceleration",
-    "read_table",
     "simulate_following",
     "write_idm_params",
 ]

@@ -30,12 +30,12 @@ vehicle ahead in the same lane and frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import polars as pl
 
 from ecorust.exceptions import ConfigError, DataError
+from ecorust.tables import require_columns
 
 __all__ = [
     "CITYSIM_COLUMNS",
@@ -43,7 +43,6 @@ __all__ = [
     "Observations",
     "build_observations",
     "convert_citysim",
-    "read_table",
 ]
 
 #: Required columns of the calibration input.
@@ -89,29 +88,6 @@ class Observations:
         return len(self.driver)
 
 
-def read_table(path: Path) -> pl.DataFrame:
-    """Read a CSV or Parquet trajectory file.
-
-    Raises
-    ------
-    DataError
-        When the file is missing or unreadable.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"trajectory file `{path}` does not exist")
-    try:
-        return pl.read_parquet(path) if path.suffix.lower() == ".parquet" else pl.read_csv(path, infer_schema_length=10_000)
-    except (pl.exceptions.PolarsError, OSError) as error:
-        raise DataError(f"cannot read trajectory file `{path}`: {error}") from error
-
-
-def _require(frame: pl.DataFrame, columns, where: str) -> None:
-    missing = [column for column in columns if column not in frame.columns]
-    if missing:
-        raise DataError(f"{where} lacks column(s) {', '.join(f'`{c}`' for c in missing)}; required: {', '.join(columns)}")
-
-
 def convert_citysim(frame: pl.DataFrame) -> pl.DataFrame:
     """CitySim trajectory table → calibration schema (:data:`PAIR_COLUMNS` plus ``time_s``).
 
@@ -130,7 +106,7 @@ def convert_citysim(frame: pl.DataFrame) -> pl.DataFrame:
     DataError
         When a CitySim column is missing.
     """
-    _require(frame, CITYSIM_COLUMNS, "CitySim table")
+    require_columns(frame, CITYSIM_COLUMNS, "the CitySim table")
     data = frame.select(
         pl.col("frameNum").cast(pl.Int64).alias("frame"),
         pl.col("carId").cast(pl.Int64).alias("vehicle_id"),
@@ -204,7 +180,7 @@ def build_observations(
     ConfigError
         When an option is out of range.
     """
-    _require(frame, PAIR_COLUMNS, "trajectory table")
+    require_columns(frame, PAIR_COLUMNS, "the trajectory table")
     if step_frames < 1:
         raise ConfigError(f"step_frames must be ≥ 1, got `{step_frames}`")
     if "time_s" not in frame.columns:

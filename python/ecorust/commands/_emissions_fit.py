@@ -71,9 +71,9 @@ def _fit(args: argparse.Namespace) -> int:
     config.validate()
     provenance = {}
     if args.data is not None:
-        from ecorust.emissions.io import read_table
+        from ecorust.tables import read_table
 
-        table = read_table(args.data)
+        table = read_table(args.data, "fit data table")
         source = f"table {args.data.name}"
     else:
         if len(args.from_sumo) > 1 and any(value is not None for value in (args.vehicle_class, args.fuel, args.model_year)):

@@ -15,15 +15,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
             "Simulate every simulation key with the baseline and the candidate controllers, score the "
             "trajectories under every emission condition, choose a controller per scenario under the "
             "network constraints, and write tables, figures and an HTML report. With no arguments: the "
-            "embedded sample city, quick profile, output ecorust-out/."
+            "embedded real city salt-lake-city (40 intersections), quick profile, output ecorust-out/."
         ),
     )
-    parser.add_argument("--dataset", default="sample-city",
-                        help="embedded dataset name, IntersectionZoo city folder, or approach table (default: sample-city)")
+    parser.add_argument("--dataset", default="salt-lake-city",
+                        help="embedded dataset name (salt-lake-city: 40 real intersections; sample-city: 24 "
+                             "synthetic), IntersectionZoo city folder, or approach table (default: salt-lake-city)")
     parser.add_argument("--output", type=Path, default=Path("ecorust-out"), help="output folder (default: ecorust-out)")
     parser.add_argument("--profile", default="quick", choices=("smoke", "quick", "full", "study-faithful"),
                         help="smoke: 2 intersections, seconds; quick (default): every intersection, 3 seeds, ≤ 15 min "
-                             "on 2 cores for the sample city; full: the study's settings; study-faithful: the study's "
+                             "on 2 cores for the 40 Salt Lake City intersections (measured 12.9 min); full: the study's settings; study-faithful: the study's "
                              "modelling choices (its suite with floor as the default, its IDM posterior, 1,500 steps, 5 seeds)")
     parser.add_argument("--study-faithful", action="store_true", help="same as --profile study-faithful")
     parser.add_argument("--resume", action="store_true", help="keep the finished simulations of an earlier run in --output")
@@ -35,8 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--skip-invalid", action="store_true",
                         help="skip invalid dataset rows with a warning instead of failing")
     parser.add_argument("--controller", action="append", default=None, metavar="NAME",
-                        help="candidate controller (repeatable; default: learned policies π¹, π² where available, "
-                             "plan where registered, and glosa)")
+                        help="candidate controller (repeatable; default: the learned policies π¹, π² selected for some "
+                             "partition, plan (full and study-faithful profiles), and glosa)")
     parser.add_argument("--suite", action="append", default=None, metavar="SUITE",
                         help="emission model suite (repeatable; the first is the default, under which the selection is "
                              "made; default: the profile's, quick: neuralmoves, study, hbefa4)")
@@ -49,8 +50,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--seed", type=int, default=0, help="base seed")
     parser.add_argument("--queue-statistic", default="mean", choices=("mean", "max"),
                         help="downstream queue ratio compared with τ = 0.3: time mean (default) or maximum over the run")
+    parser.add_argument("--adoption", default=None, metavar="LEVELS",
+                        help="adoption levels instead of the profile's, comma-separated fractions or percentages "
+                             "(e.g. 1.0 or 10,100; default: the profile's, 0.1,0.2,0.5,1)")
+    parser.add_argument("--ceiling", action=argparse.BooleanOptionalAction, default=None,
+                        help="also run the signal-free ceiling: human drivers with each signal group held green, per "
+                             "baseline run (tables ceiling, ceiling_by_intersection; default: on in the full and "
+                             "study-faithful profiles, off in quick and smoke, where it adds about half the runs)")
     parser.add_argument("--no-report", action="store_true", help="do not write report.html")
     parser.set_defaults(handler=_assess)
+
+
+def _levels(text: str | None) -> list[float] | None:
+    """``"0.2,1"`` or ``"20,100"`` → ``[0.2, 1.0]`` (values above 1 are percentages)."""
+    from ecorust.exceptions import ConfigError
+
+    if text is None:
+        return None
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError as error:
+        raise ConfigError(f"--adoption must be comma-separated numbers, got `{text}`") from error
+    return [value / 100 if value > 1 else value for value in values]
 
 
 def _percent(value) -> str:
@@ -84,10 +105,11 @@ def _assess(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, handlers=[RichHandler(console=console, show_path=False)], force=True)
     profile_name = "study-faithful" if args.study_faithful else args.profile
     profile = PROFILES[profile_name]
+    levels = _levels(args.adoption) or profile.penetrations
     console.print(
         f"[bold]ecorust assess[/] dataset [cyan]{args.dataset}[/], profile [cyan]{profile.name}[/] "
         f"({args.seeds or profile.seeds} seed(s), {profile.horizon_steps} steps, adoption "
-        f"{', '.join(f'{100 * p:g}%' for p in profile.penetrations)}), executor {args.executor}, output {args.output}"
+        f"{', '.join(f'{100 * p:g}%' for p in levels)}), executor {args.executor}, output {args.output}"
     )
     started = time.perf_counter()
     tasks: dict[str, int] = {}
@@ -113,7 +135,7 @@ def _assess(args: argparse.Namespace) -> int:
             address=args.address, resume=args.resume, overwrite=args.overwrite, skip_invalid=args.skip_invalid,
             controllers=args.controller, suite=args.suite, seed=args.seed, seeds=args.seeds,
             max_intersections=args.intersections, report=not args.no_report, queue_statistic=args.queue_statistic,
-            constraint_rule=args.constraint_test, progress=progress,
+            constraint_rule=args.constraint_test, ceiling=args.ceiling, adoption=_levels(args.adoption), progress=progress,
         )
     summary = assessment.summary
     annual = "E annual" if summary.get("annual_average") else f"E ({', '.join(summary.get('hours', []))})"
@@ -146,6 +168,16 @@ def _assess(args: argparse.Namespace) -> int:
         for level, rows in sorted(by_level.items()):
             suites.add_row(f"{100 * level:g}%", *[_interval(rows.get(name, {}), "effectiveness") for name in summary["suites"]])
         console.print(suites)
+    if summary.get("ceiling"):
+        ceiling = Table(title="Signal-free ceiling: CO2 per vehicle the signals cost human drivers (each group held green)")
+        for column in ("suite", "ceiling", "g/veh with signals", "g/veh held green", "captured by E"):
+            ceiling.add_column(column, justify="right")
+        for row in summary["ceiling"]:
+            captured = row.get("captured")
+            ceiling.add_row(row["suite"] + (" (default)" if row.get("default") else ""), _interval(row, "ceiling"),
+                            f"{row['signal_g_per_vehicle']:.1f}", f"{row['free_g_per_vehicle']:.1f}",
+                            "" if captured is None else f"{100 * captured:.0f}% at {100 * row['captured_at']:g}%")
+        console.print(ceiling)
     choices = ", ".join(f"{row['chosen_controller']}: {row['len']}" for row in summary["choice_counts"])
     console.print(f"inflow margin r = {summary['inflow_margin_pct']:g}% (≥ {100 * summary['compliance_target']:g}% "
                   f"of intersections keep the downstream queue ≤ τ = {summary['tau']:g}); chosen: {choices}")

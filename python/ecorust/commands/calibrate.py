@@ -45,16 +45,16 @@ def _calibrate(args: argparse.Namespace) -> int:
         build_observations,
         calibrate_idm,
         convert_citysim,
-        read_table,
         write_idm_params,
     )
     from ecorust.commands._common import check_input_file, check_output_path, console
+    from ecorust.tables import read_table
 
     check_input_file(args.trajectories, "--trajectories")
     check_output_path(args.output, "--output", directory=True)
     if args.write_pairs is not None:
         check_output_path(args.write_pairs, "--write-pairs", suffixes=(".csv",))
-    table = read_table(args.trajectories)
+    table = read_table(args.trajectories, "trajectory file")
     if args.format == "citysim":
         table = convert_citysim(table)
     if args.write_pairs is not None:

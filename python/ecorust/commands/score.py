@@ -46,16 +46,16 @@ def _score(args: argparse.Namespace) -> int:
 
     from ecorust.commands._common import check_output_path, console
     from ecorust.emissions import load_suite
+    from ecorust.tables import read_table
     from ecorust.emissions.io import (
         check_trajectories,
         read_conditions,
-        read_table,
         score_trajectories,
         write_table,
     )
 
     check_output_path(args.output, "--output", suffixes=(".parquet", ".pq", ".csv"))
-    trajectories = check_trajectories(read_table(args.trajectories), args.trajectories, clip=args.clip)
+    trajectories = check_trajectories(read_table(args.trajectories, "trajectory table"), args.trajectories, clip=args.clip)
     conditions = read_conditions(args.conditions) if args.conditions is not None else None
     suite = load_suite(args.suite, idle_floor=args.idle_floor)
     started = time.perf_counter()

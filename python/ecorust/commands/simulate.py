@@ -33,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="human-driver IDM parameters: posterior (default: the study's calibrated posterior), "
                              "literature, intersectionzoo, a folder written by `ecorust calibrate-idm`, or a CSV")
     parser.add_argument("--ceiling", action="store_true",
-                        help="also run the signal-free ceiling (human drivers, each signal group held green) and, for a "
+                        help="also run the signal-free ceiling (human drivers, each signal group held green), the per-vehicle "
+                             "optimum on the human runs (ecorust.control.optimum) and, for a "
                              "controller other than human, the human baseline: prints E and the ceiling per suite")
     parser.add_argument("--no-safety", action="store_true", help="skip SUMO's SSM device (faster)")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default min(seeds, CPU count))")
@@ -131,6 +132,28 @@ def _handle(args: argparse.Namespace) -> int:
             view.add_row(row["suite"], row["condition"], e_text,
                          f"{row['ceiling_pct']:.1f} [{row['ceiling_low_pct']:.1f}, {row['ceiling_high_pct']:.1f}]")
         console.print(view)
+        from ecorust.control.optimum import optimum_summary, per_vehicle_optimum
+
+        frames = []
+        for name in names:
+            for result in human:
+                if not result.failed:
+                    frame = per_vehicle_optimum(result, name)
+                    if frame.height:
+                        frames.append(frame.with_columns(suite=pl.lit(name), seed=pl.lit(int(result.seed))))
+        if frames:
+            optimum = pl.concat(frames, how="diagonal_relaxed")
+            optimum.write_parquet(output / "optimum.parquet")
+            best = Table(title="Per-vehicle optimum on the human runs (same crossing times, perfect knowledge; "
+                               "ecorust.control.optimum; 20 °C, grade 0)")
+            for column in ("suite", "vehicles", "DP saving % of CO2/veh", "best-known saving %", "DP beats own profile",
+                           "DP stops"):
+                best.add_column(column, justify="right")
+            for (name,), part in optimum.group_by("suite", maintain_order=True):
+                row = optimum_summary(part)
+                best.add_row(str(name), str(row["vehicles"]), f"{row['saving_pct']:.1f}", f"{row['saving_best_pct']:.1f}",
+                             f"{100 * row['dp_better_share']:.0f}%", f"{100 * row['share_stop']:.0f}%")
+            console.print(best)
     failed = sum(result.failed for result in results)
     console.print(f"wrote {args.output} ({failed} failed)")
     return 0 if all(not result.failed for result in results) else 1

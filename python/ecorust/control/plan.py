@@ -29,9 +29,13 @@ human drivers, peak): see :data:`QUEUE`.
 Commands go through :class:`ecorust.sumo.Simulation`'s ordinary control path (``setSpeed`` to
 ``v + a·dt`` with speed mode 25: SUMO's safe speed, right of way and red-light checks stay on),
 so a plan can never cause a collision or a red-light violation; SUMO brakes a vehicle whose plan
-would. Each vehicle is re-planned every :attr:`PlanSettings.replan_s` seconds (default 2 s = 4
-steps of 0.5 s; staggered, as vehicles enter at different times) and follows its plan in
-between (planned speed at its current distance plus a correction with time constant 1 s).
+would. Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
+(default 2 s = 4 steps of 0.5 s; staggered, as vehicles enter at different times) and follows
+its plan in between (planned speed at its current distance plus a correction with time constant
+1 s). Its inputs are recomputed then, and the plan is kept (up to :attr:`PlanSettings.hold`,
+6 s) when they still hold — the arrival window and the release from a stop moved by less than
+the time bin, the place to stop by less than 1 m, the vehicle within one speed step of its
+planned speed — since re-planning would give the same profile; this halves the plans made.
 
 Controller spec: ``plan`` or ``plan:suite=NAME,temperature=20,humidity=50,replan=2,...`` (any
 field of :class:`PlanSettings`). The suite must be the one the run is scored with (the CLI and
@@ -93,6 +97,9 @@ class PlanSettings:
     accel_max: float = ACCEL_BOUNDS_MPS2[1]
     accel_min: float = -2.5
     departure_accel: float = 1.0
+    hold: float = 6.0
+    """Longest time (s) a plan is kept while its inputs hold (window, release and stop place
+    within 1 s / 1 m, speed within one grid step of the plan); 0 re-plans every ``replan`` s."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
@@ -100,6 +107,7 @@ class PlanSettings:
             "stages": float(int(self.stages)), "speed_step": self.speed_step, "time_step_s": self.time_step,
             "slack_s": self.slack, "allow_stop": self.allow_stop, "tau_s": self.tau, "accel_max": self.accel_max,
             "accel_min": self.accel_min, "departure_accel": self.departure_accel, "time_value_g_per_s": self.time_value,
+            "hold_s": self.hold,
         }
 
 
@@ -134,16 +142,13 @@ def rate_tables(suite: Any, models: np.ndarray, conditions: Sequence[tuple[float
 
     Averaged over ``conditions`` ((°C, %) pairs; the run scores their mean). Grade 0. Zero-emission
     vehicles (model −1) get the rates of the first real model (their CO2 is 0 whatever they do;
-    their profile matters only to the vehicles behind). Cached per suite, models, conditions and
-    grid.
+    their profile matters only to the vehicles behind). Each model's table is cached per suite,
+    conditions and grid.
     """
     from ecorust.emissions import load_suite
 
     suite_obj = load_suite(suite) if isinstance(suite, str) else suite
     speeds = int(math.ceil(max_speed / SPEED_STEP)) + 2
-    key = (getattr(suite_obj, "name", str(suite)), tuple(int(m) for m in models), tuple(conditions), speeds)
-    if key in _TABLES:
-        return _TABLES[key]
     v, a = np.meshgrid(np.arange(speeds) * SPEED_STEP, ACCEL_MIN + np.arange(ACCELS) * ACCEL_STEP, indexing="ij")
     real = [int(m) for m in models if m >= 0]
     out = np.zeros((len(models), speeds, ACCELS))
@@ -151,12 +156,16 @@ def rate_tables(suite: Any, models: np.ndarray, conditions: Sequence[tuple[float
         model = int(model) if model >= 0 else (real[0] if real else -1)
         if model < 0:
             continue
-        index = np.full(v.size, model, dtype=np.int64)
-        total = np.zeros(v.size)
-        for temperature, humidity in conditions:
-            total += suite_obj.rate_g_per_s(v.ravel(), a.ravel(), np.zeros(v.size), index, temperature, humidity)
-        out[position] = (total / len(conditions)).reshape(v.shape)
-    _TABLES[key] = out
+        # Cached per model (a run's vehicles are a different mix of the same models).
+        key = (getattr(suite_obj, "name", str(suite)), model, tuple(conditions), speeds)
+        table = _TABLES.get(key)
+        if table is None:
+            index = np.full(v.size, model, dtype=np.int64)
+            total = np.zeros(v.size)
+            for temperature, humidity in conditions:
+                total += suite_obj.rate_g_per_s(v.ravel(), a.ravel(), np.zeros(v.size), index, temperature, humidity)
+            table = _TABLES[key] = (total / len(conditions)).reshape(v.shape)
+        out[position] = table
     return out
 
 

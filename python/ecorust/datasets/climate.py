@@ -35,6 +35,7 @@ import polars as pl
 
 from ecorust.datasets.resources import data_path
 from ecorust.exceptions import ConfigError, DataError, EcorustWarning
+from ecorust.tables import read_table, require_columns
 
 __all__ = [
     "CLIMATE_COLUMNS",
@@ -203,18 +204,12 @@ def read_climate(path: Path) -> pl.DataFrame:
         Missing column, unknown season or weather, duplicated (season, weather), humidity outside
         0–100 %, temperature outside −60–60 °C, or no ``average`` row for a season.
     """
-    try:
-        frame = pl.read_parquet(path) if path.suffix.lower() in (".parquet", ".pq") else pl.read_csv(path)
-    except (OSError, pl.exceptions.PolarsError) as error:
-        raise DataError(f"climate table `{path}` cannot be read: {error}") from error
-    return check_climate(frame, source=str(path))
+    return check_climate(read_table(path, "climate table"), source=str(path))
 
 
 def check_climate(frame: pl.DataFrame, *, source: str = "<climate>") -> pl.DataFrame:
     """Validate a climate frame (see :func:`read_climate`) and return it in canonical form."""
-    missing = [name for name in CLIMATE_COLUMNS if name not in frame.columns]
-    if missing:
-        raise DataError(f"climate table `{source}`: missing column(s) {', '.join(f'`{m}`' for m in missing)}")
+    require_columns(frame, CLIMATE_COLUMNS, "climate table", source)
     frame = frame.select(
         pl.col("season").cast(pl.String),
         pl.col("weather").cast(pl.String),

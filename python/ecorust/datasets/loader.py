@@ -54,8 +54,9 @@ from ecorust.datasets.climate import (
     read_climate,
 )
 from ecorust.datasets.resources import data_dir
-from ecorust.datasets.schema import normalise_approach_table, read_table, validate_approaches
+from ecorust.datasets.schema import normalise_approach_table, validate_approaches
 from ecorust.exceptions import ConfigError, DataError
+from ecorust.tables import read_table
 
 __all__ = ["ORIGINS", "Dataset", "DatasetInfo", "data_dir", "embedded_datasets", "load_dataset"]
 
@@ -335,7 +336,7 @@ def load_dataset(dataset: str | os.PathLike[str], *, skip_invalid: bool = False)
         info, raw = _info_from_toml(toml_path)
         table, kind, root, name = _table_in(folder, raw, toml_path), "embedded", folder, str(raw.get("name") or text)
 
-    frame = read_table(table)
+    frame = read_table(table, "approach table", infer_schema_length=None)
     if info.city is None and kind == "intersectionzoo":
         info = DatasetInfo(**{**info.__dict__, "city": root.name})
     approaches = normalise_approach_table(frame, source=str(table), city=info.city or name)

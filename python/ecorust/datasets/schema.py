@@ -33,7 +33,6 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import polars as pl
 
@@ -351,16 +350,3 @@ def _range_text(column: Column) -> str:
     if low and high:
         return f"{low} – {high}"
     return f"≥ {low}" if low else f"≤ {high}"
-
-
-def read_table(path: Path) -> pl.DataFrame:
-    """Read a CSV or Parquet approach table; :class:`DataError` for other suffixes or bad files."""
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".csv":
-            return pl.read_csv(path, infer_schema_length=None)
-        if suffix in (".parquet", ".pq"):
-            return pl.read_parquet(path)
-    except (OSError, pl.exceptions.PolarsError) as error:
-        raise DataError(f"approach table `{path}` cannot be read: {error}") from error
-    raise DataError(f"approach table `{path}`: unsupported file type `{suffix}`; allowed: .csv, .parquet")

@@ -1,6 +1,7 @@
 """File I/O around the scoring API: trajectory and condition tables, scored output.
 
-Tables are Parquet (``.parquet``, ``.pq``) or CSV (``.csv``), chosen by file suffix.
+Tables are Parquet (``.parquet``, ``.pq``) or CSV (``.csv``), chosen by file suffix; they are
+read with :func:`ecorust.tables.read_table`.
 """
 
 from __future__ import annotations
@@ -13,13 +14,13 @@ import numpy as np
 import polars as pl
 
 from ecorust.exceptions import ConfigError, DataError
+from ecorust.tables import read_table, require_columns
 
 __all__ = [
     "KEY_COLUMNS",
     "PHYSICAL_LIMITS",
     "check_trajectories",
     "read_conditions",
-    "read_table",
     "score_trajectories",
     "write_table",
 ]
@@ -36,30 +37,6 @@ KEY_COLUMNS = ("scenario_key", "vehicle_id", "t")
 PHYSICAL_LIMITS = {"speed": (100.0, "m/s"), "accel": (15.0, "m/s²"), "grade": (30.0, "%")}
 
 
-def read_table(path: str | Path) -> pl.DataFrame:
-    """Read a Parquet or CSV table.
-
-    Raises
-    ------
-    DataError
-        If the file is missing or unreadable.
-    ConfigError
-        If the suffix is neither Parquet nor CSV.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"file `{path}` does not exist")
-    suffix = path.suffix.lower()
-    try:
-        if suffix in (".parquet", ".pq"):
-            return pl.read_parquet(path)
-        if suffix == ".csv":
-            return pl.read_csv(path)
-    except (pl.exceptions.PolarsError, OSError) as error:
-        raise DataError(f"cannot read `{path}`: {error}") from None
-    raise ConfigError(f"`{path}`: unsupported table format `{suffix}`; allowed: `.parquet`, `.pq`, `.csv`")
-
-
 def read_conditions(path: str | Path) -> pl.DataFrame:
     """Read an emission-condition table: ``condition, temperature_c, humidity_pct``.
 
@@ -68,13 +45,11 @@ def read_conditions(path: str | Path) -> pl.DataFrame:
     DataError
         If the file is unreadable or lacks a column.
     """
-    frame = read_table(path)
-    missing = [name for name in ("condition", "temperature_c", "humidity_pct") if name not in frame.columns]
-    if missing:
-        raise DataError(
-            f"conditions file `{path}` lacks column(s) {', '.join(f'`{name}`' for name in missing)}; "
-            "expected `condition`, `temperature_c` (°C), `humidity_pct` (%)"
-        )
+    frame = read_table(path, "conditions table")
+    require_columns(
+        frame, ("condition", "temperature_c", "humidity_pct"), "conditions table", path,
+        note=" (`temperature_c` in °C, `humidity_pct` in %)",
+    )
     frame = frame.select("condition", "temperature_c", "humidity_pct")
     repeated = frame.with_row_index("row").filter(pl.col("condition").is_duplicated())
     if repeated.height:

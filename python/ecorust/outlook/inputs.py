@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +38,7 @@ import polars as pl
 
 from ecorust.exceptions import ConfigError, DataError
 from ecorust.scenarios import POWERTRAIN_MIX
+from ecorust.tables import read_table, require_columns
 
 __all__ = [
     "DEFAULT_PROJECTIONS",
@@ -85,29 +87,15 @@ def outlook_data_dir() -> Path:
 
 
 def _read(path: str | os.PathLike[str], what: str) -> tuple[pl.DataFrame, str]:
-    path = Path(path)
-    if path.is_dir():
-        raise DataError(f"{what} `{path}` is a directory; give a CSV or Parquet file")
-    if not path.is_file():
-        raise DataError(f"{what} `{path}` does not exist")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".csv":
-            return pl.read_csv(path, infer_schema_length=None), str(path)
-        if suffix in (".parquet", ".pq"):
-            return pl.read_parquet(path), str(path)
-    except (OSError, pl.exceptions.PolarsError) as error:
-        raise DataError(f"{what} `{path}` cannot be read: {error}") from error
-    raise DataError(f"{what} `{path}`: unsupported file type `{suffix}`; allowed: .csv, .parquet")
+    """The table at ``path`` (:func:`ecorust.tables.read_table`) and its name for messages."""
+    return read_table(path, what, infer_schema_length=None), str(Path(path))
 
 
-def _require(frame: pl.DataFrame, columns: list[str], source: str, what: str) -> None:
-    missing = [name for name in columns if name not in frame.columns]
-    if missing:
-        raise DataError(
-            f"{what} `{source}`: missing column(s) {', '.join(f'`{name}`' for name in missing)}; "
-            f"required: {', '.join(f'`{name}`' for name in columns)} (found: {', '.join(frame.columns) or 'none'})"
-        )
+def _fail_first(bad: pl.Series, what: str, source: str, column: str, problem: Callable[[int], str]) -> None:
+    """Raise :class:`DataError` at the first row where ``bad`` holds, naming table, column and row."""
+    if bool(bad.any()):
+        row = int(bad.arg_true()[0])
+        raise DataError(f"{what} `{source}`, column `{column}`, row {row}: {problem(row)}")
 
 
 def _numeric(frame: pl.DataFrame, column: str, dtype: pl.DataType, source: str, what: str) -> pl.Series:
@@ -117,24 +105,17 @@ def _numeric(frame: pl.DataFrame, column: str, dtype: pl.DataType, source: str, 
     bad = (cast.is_null() & series.is_not_null()) | series.is_null()
     if dtype.is_float():
         bad = bad | cast.is_nan().fill_null(False)
-    if bool(bad.any()):
-        row = int(bad.arg_true()[0])
-        raise DataError(
-            f"{what} `{source}`, column `{column}`, row {row}: `{series[row]}` is not a "
-            f"{'whole number' if dtype.is_integer() else 'number'}"
-        )
+    kind = "whole number" if dtype.is_integer() else "number"
+    _fail_first(bad, what, source, column, lambda row: f"`{series[row]}` is not a {kind}")
     return cast
 
 
 def _powertrain(frame: pl.DataFrame, source: str, what: str) -> pl.Series:
     series = frame["powertrain"].cast(pl.String).str.strip_chars().str.to_lowercase()
     unknown = ~series.is_in(list(POWERTRAINS)) | series.is_null()
-    if bool(unknown.any()):
-        row = int(unknown.arg_true()[0])
-        raise DataError(
-            f"{what} `{source}`, column `powertrain`, row {row}: unknown powertrain `{frame['powertrain'][row]}`; "
-            f"allowed: {', '.join(f'`{name}`' for name in POWERTRAINS)}"
-        )
+    allowed = ", ".join(f"`{name}`" for name in POWERTRAINS)
+    _fail_first(unknown, what, source, "powertrain",
+                lambda row: f"unknown powertrain `{frame['powertrain'][row]}`; allowed: {allowed}")
     return series
 
 
@@ -186,7 +167,7 @@ def read_vmt_projection(
         frame, source = path, source or "(table)"
     else:
         frame, source = _read(path, what)
-    _require(frame, ["year", "powertrain", "vmt_share"], source, what)
+    require_columns(frame, ["year", "powertrain", "vmt_share"], what, source)
     if frame.height == 0:
         raise DataError(f"{what} `{source}` has no rows")
     frame = frame.with_row_index("_row").with_columns(
@@ -195,11 +176,7 @@ def read_vmt_projection(
         powertrain=_powertrain(frame, source, what),
     )
     outside = (frame["vmt_share"] < 0) | (frame["vmt_share"] > 1)
-    if bool(outside.any()):
-        row = int(outside.arg_true()[0])
-        raise DataError(
-            f"{what} `{source}`, column `vmt_share`, row {row}: share `{frame['vmt_share'][row]:g}` is outside 0–1"
-        )
+    _fail_first(outside, what, source, "vmt_share", lambda row: f"share `{frame['vmt_share'][row]:g}` is outside 0–1")
     duplicated = frame.select("year", "powertrain").is_duplicated()
     if bool(duplicated.any()):
         row = int(duplicated.arg_true()[-1])
@@ -317,7 +294,7 @@ def read_intensities(
         frame, source = path, source or "(table)"
     else:
         frame, source = _read(path, what)
-    _require(frame, ["powertrain", "gco2_per_km", "source"], source, what)
+    require_columns(frame, ["powertrain", "gco2_per_km", "source"], what, source)
     frame = frame.with_columns(
         powertrain=_powertrain(frame, source, what),
         gco2_per_km=_numeric(frame, "gco2_per_km", pl.Float64, source, what),
@@ -374,7 +351,7 @@ def read_national_factors(
         frame, source = path, source or "(table)"
     else:
         frame, source = _read(path, what)
-    _require(frame, ["factor", "value", "source"], source, what)
+    require_columns(frame, ["factor", "value", "source"], what, source)
     frame = frame.with_columns(
         factor=frame["factor"].cast(pl.String).str.strip_chars(),
         value=_numeric(frame, "value", pl.Float64, source, what),
@@ -433,7 +410,7 @@ def read_country_shares(
         frame, source = path, source or "(table)"
     else:
         frame, source = _read(path, what)
-    _require(frame, ["country", "co2_share"], source, what)
+    require_columns(frame, ["country", "co2_share"], what, source)
     frame = frame.with_columns(
         country=frame["country"].cast(pl.String).str.strip_chars(),
         co2_share=_numeric(frame, "co2_share", pl.Float64, source, what),

@@ -47,6 +47,13 @@ _SECTIONS = [
     ("suite_effectiveness", "The same answer under each emission model",
      "E re-scored from the same trajectories under every emission suite; the controllers are the ones "
      "chosen under the default suite (the selection is made under the default)."),
+    ("ceiling", "The signal-free ceiling: what the signals cost",
+     "Human drivers with each signal group held green in turn (same seeds, so the same demand and "
+     "vehicles): the CO2 per vehicle the signals cost, per emission suite, with its 95 % interval "
+     "(same bootstrap and annual hour weights as E). Eco-driving removes part of the stops and "
+     "slow-downs the signals cause, so E is expected below the ceiling (only a controller that also drove "
+     "more smoothly than humans on an open road could pass it); the share captured is E at the highest "
+     "adoption level / the ceiling. Run with --ceiling (on in the full and study-faithful profiles)."),
     ("suite_check", "What each emission model says at the anchor points",
      "Rates of a 2015 gasoline passenger car at 20 °C (``ecorust emissions check``) and the number of "
      "physically implausible rates flagged over all of the suite's models."),
@@ -106,6 +113,10 @@ _COLUMNS = {
     "baseline_co2_g_per_vehicle": ("CO2 human driving (g/vehicle)", "g"),
     "chosen_co2_g_per_vehicle": ("CO2 chosen controllers (g/vehicle)", "g"),
     "intersections": ("intersections", "int"),
+    "ceiling": ("signal-free ceiling (95 % interval)", "pct_ci"),
+    "signal_g_per_vehicle": ("CO2 with the signals (g/vehicle)", "g"),
+    "free_g_per_vehicle": ("CO2 held green (g/vehicle)", "g"),
+    "captured": ("share of the ceiling captured", "pct"), "captured_at": ("captured at adoption", "level"),
     "seeds": ("seeds", "int"),
     "share": ("share of the 100 % benefit at 10 %", "pct"),
     "intersection_id": ("intersection", "text"),

@@ -72,6 +72,7 @@ def run(
     >>> result.metrics["throughput_veh"] > 0
     True
     """
+    spec = controller if isinstance(controller, str) else None
     controller = get_controller(controller)
     simulation = Simulation(scenario, controller, safety=safety)
     try:
@@ -85,7 +86,12 @@ def run(
                     simulation.step(None)
         else:
             simulation.advance()
-        return simulation.finish(conditions=conditions, suite=suite, score_emissions=score_emissions)
+        result = simulation.finish(conditions=conditions, suite=suite, score_emissions=score_emissions)
+        if spec is not None:
+            # Label the result by the spec it was asked for (`plan:speed_step=0.5`, not `plan`), as
+            # failed results are, so that runs of one controller with different settings stay apart.
+            result.controller = spec
+        return result
     except SimulationError:
         raise
     except EcorustError:

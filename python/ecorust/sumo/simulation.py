@@ -16,9 +16,9 @@ signals of the vehicles on the modeled approaches, are read in bulk (``map`` ove
 getters: cheaper than a context subscription, which SUMO fills every step and libsumo converts
 into one dictionary per vehicle); one call into the compiled kernel
 (``ecorust._core.ObservationKernel``) turns them into the state arrays and the observations, a
-second one the accelerations into target speeds (the numpy reference of both,
-:class:`ObservationBuilder` and the ``_reference`` methods here, gives bit-identical results
-and is kept for the tests);
+second one the accelerations into target speeds (their numpy reference, the test oracle
+``tests/unit/sumo/reference_simulation.py`` with :class:`ObservationBuilder`, gives
+bit-identical results);
 trajectories are not collected in Python at all but written by SUMO itself (FCD output as
 Parquet, read once at the end). With a controller that needs no observations (``human``,
 ``glosa``) the whole run is one ``simulationStep`` call.
@@ -30,7 +30,6 @@ process raises :class:`SimulationError`; run simulations in parallel with proces
 from __future__ import annotations
 
 import logging
-import operator
 import shutil
 import time
 from collections.abc import Mapping, Sequence
@@ -42,14 +41,7 @@ import numpy as np
 import polars as pl
 
 from ecorust.control import ACCEL_BOUNDS_MPS2, Controller, get_controller
-from ecorust.control.observation import (
-    ROLE_APPROACH,
-    ROLE_EXIT,
-    ROLE_JUNCTION,
-    ObservationBuilder,
-    SignalTimer,
-    StepArrays,
-)
+from ecorust.control.observation import ROLE_APPROACH, ROLE_EXIT, SignalTimer, StepArrays
 from ecorust.exceptions import ConfigError, SimulationError
 from ecorust.sumo.backlog import BACKLOG_FLAG_SHARE, backlog_by_leg, backlog_metrics
 from ecorust.sumo.demand import TURN_CODES, Demand, generate_demand, write_routes
@@ -75,12 +67,6 @@ _LCA_LEFT, _LCA_RIGHT = 2, 4
 #: vehicle type's own accel/decel limits are off so the controller's comfort bounds apply.
 _CONTROLLED_SPEED_MODE = 0b11001
 _ACTIVE: list[Simulation] = []
-#: Lane-table entry of lanes outside the modeled approaches (ghost feeders, exits beyond).
-_OFF_NETWORK = (-1, 0, 0, -1, -1, 0.0, 0.0)
-_GET_SPEED = operator.itemgetter(_VAR_SPEED)
-_GET_LANE = operator.itemgetter(_VAR_LANE_ID)
-_GET_POSITION = operator.itemgetter(_VAR_LANEPOSITION)
-_GET_SIGNALS = operator.itemgetter(_VAR_SIGNALS)
 
 
 def _libsumo():
@@ -211,9 +197,6 @@ class Simulation:
         self._step = 0
         self._run_dir: Path | None = None
         self._runs = 0
-        #: Build states and observations with the compiled kernel (``False``: the numpy
-        #: reference path, identical results; for tests).
-        self._use_kernel = True
         self._kernel: Any = None
         self._observed: tuple | None = None
         #: CPU seconds spent inside SUMO's ``simulationStep`` since :meth:`reset` (diagnostics).
@@ -262,9 +245,6 @@ class Simulation:
         self._next_edge_code = len(edges)
         lane_ints = np.array([entry[:4] for entry in self._lane.values()], dtype=np.int64).reshape(-1, 4)
         lane_floats = np.array([entry[5:7] for entry in self._lane.values()], dtype=np.float64).reshape(-1, 2)
-        self._lane_entries = [_OFF_NETWORK, *self._lane.values()]
-        self._lane_row = {lane: row + 1 for row, lane in enumerate(self._lane)}
-        self._lane_array = np.array(self._lane_entries, dtype=np.float64)
         # Signal link of (approach edge, lane, destination leg), with a per-(edge, destination) fallback.
         legs_count = len(self._legs)
         self._link_table = np.full((max(1, self._next_edge_code), 16, legs_count), -1, dtype=np.int64)
@@ -295,34 +275,6 @@ class Simulation:
         self._kernel = ObservationKernel(
             list(self._lane), lane_ints, lane_floats, self._next_edge_code, self._link_table
         )
-
-    def _junction_lane(self, lane: str) -> tuple[int, int, int, int, int, float, float] | None:
-        if not lane.startswith(":TL_"):
-            return None
-        code = self._next_edge_code
-        self._next_edge_code += 1
-        entry = (code * 16, 0, 1, ROLE_JUNCTION, -1, 0.0, 0.0)
-        self._lane[lane] = entry
-        return entry
-
-    def _lane_rows(self, lanes: list[str]) -> np.ndarray:
-        """Rows of :attr:`_lane_array` for lane ids (new junction/off-network lanes are added)."""
-        row_of = self._lane_row
-        rows = list(map(row_of.get, lanes))
-        if None in rows:
-            added = []
-            for position, row in enumerate(rows):
-                if row is None:
-                    lane = lanes[position]
-                    if lane not in row_of:
-                        entry = self._junction_lane(lane) or _OFF_NETWORK
-                        row_of[lane] = len(self._lane_entries) + len(added)
-                        added.append(entry)
-                    rows[position] = row_of[lane]
-            if added:
-                self._lane_entries.extend(added)
-                self._lane_array = np.array(self._lane_entries, dtype=np.float64)
-        return np.array(rows, dtype=np.int64)
 
     # ------------------------------------------------------------------ life cycle
     def reset(self, seed: int) -> None:
@@ -375,9 +327,7 @@ class Simulation:
         self.sumo_cpu_s = 0.0
         self._speed_set: set[str] = set()
         self._last: list[str] | None = None
-        self._last_reference: tuple | None = None
         self._timer = self._read_timer(libsumo)
-        self._builder = ObservationBuilder(self._timer, scenario.penetration)
         timer = self._timer
         self._kernel.set_run(
             self._index_of, np.asarray(self._eco, dtype=bool), np.asarray(self._turn, dtype=np.int64),
@@ -488,20 +438,6 @@ class Simulation:
             return 0.0
         return float(self._phase_starts[phase] + self._phase_durations[phase] - remaining)
 
-    def _subscription_results(self) -> dict:
-        """Speed, lane, lane position and signals of every vehicle, keyed like a libsumo subscription.
-
-        Input of the numpy reference path (the kernel path reads the same getters in bulk).
-        """
-        if self._step == 0:
-            return {}
-        get_ids, get_lane, get_speed, get_position, get_signals = self._getters
-        return {
-            vehicle_id: {_VAR_SPEED: get_speed(vehicle_id), _VAR_LANE_ID: get_lane(vehicle_id),
-                         _VAR_LANEPOSITION: get_position(vehicle_id), _VAR_SIGNALS: get_signals(vehicle_id)}
-            for vehicle_id in get_ids()
-        }
-
     def _current(self) -> tuple:
         """This step's kernel output (computed once per step; see :meth:`step_arrays`).
 
@@ -529,8 +465,10 @@ class Simulation:
     def step_arrays(self) -> StepArrays:
         """State of every vehicle on the modeled approaches now (read once per step, then cached)."""
         self._require_running()
-        if not self._use_kernel:
-            return self._step_arrays_reference(self._subscription_results())
+        return self._read_state()
+
+    def _read_state(self) -> StepArrays:
+        """:meth:`step_arrays` from the kernel's output of this step."""
         ids, ints, floats = self._current()[:3]
         # Fresh arrays on every call, as the caller may modify them.
         ints, floats = ints.copy(), floats.copy()
@@ -549,42 +487,6 @@ class Simulation:
             speed_limit_mps=floats[4],
         )
 
-    def _step_arrays_reference(self, results: dict) -> StepArrays:
-        """:meth:`step_arrays` in numpy (the reference of the compiled kernel)."""
-        ids = list(results)
-        values = list(results.values())
-        rows = self._lane_rows(list(map(_GET_LANE, values)))  # may grow the table: index after
-        table = self._lane_array[rows]
-        speed = np.array(list(map(_GET_SPEED, values)), dtype=np.float64)
-        position = np.array(list(map(_GET_POSITION, values)), dtype=np.float64)
-        signals = np.array(list(map(_GET_SIGNALS, values)), dtype=np.int64)
-        keep = table[:, 3] >= 0
-        if not keep.all():
-            chosen = np.flatnonzero(keep)
-            ids = [ids[i] for i in chosen]
-            table, speed, position, signals = table[chosen], speed[chosen], position[chosen], signals[chosen]
-        index = np.array(list(map(self._index_of.__getitem__, ids)), dtype=np.int64)
-        role = table[:, 3].astype(np.int64)
-        speed_limit = table[:, 6]
-        junction = role == ROLE_JUNCTION
-        if junction.any():
-            # Inside the junction the limit is that of the approach the vehicle came from.
-            speed_limit = np.where(junction, self._origin_speed[index], speed_limit)
-        return StepArrays(
-            vehicle_ids=ids,
-            index=index,
-            speed_mps=speed,
-            position_m=position,
-            length_m=self._length[index],
-            lane_key=table[:, 0].astype(np.int64),
-            lane_index=table[:, 1].astype(np.int64),
-            lane_count=table[:, 2].astype(np.int64),
-            role=role,
-            distance_to_stop_m=np.where(role == ROLE_APPROACH, np.maximum(table[:, 5] - position, 0.0), 0.0),
-            signals=signals,
-            speed_limit_mps=speed_limit,
-        )
-
     def observations(self) -> Observations:
         """Observations of the controlled vehicles now (eco-driving vehicles on the modeled approaches).
 
@@ -598,8 +500,10 @@ class Simulation:
             raise SimulationError(
                 f"controller `{self.controller.name}` takes no observations", scenario_key=self.scenario.key
             )
-        if not self._use_kernel:
-            return self._observations_reference()
+        return self._read_observations()
+
+    def _read_observations(self) -> Observations:
+        """:meth:`observations` from the kernel's output of this step."""
         _, ints, floats, controlled, ids, values = self._current()
         index = ints[0][controlled]
         self._last = ids
@@ -615,50 +519,21 @@ class Simulation:
             model_year=self._year[index],
         )
 
-    def _observations_reference(self) -> Observations:
-        """:meth:`observations` in numpy (the reference of the compiled kernel)."""
-        state = self._step_arrays_reference(self._subscription_results())
-        controlled = np.flatnonzero(self._eco[state.index]) if len(state) else np.zeros(0, np.int64)
-        index = state.index[controlled]
-        lane_key = state.lane_key[controlled]
-        edge_code = lane_key // 16
-        destination = self._destination[index]
-        link = np.full(len(controlled), -1, dtype=np.int64)
-        on_approach = state.role[controlled] == ROLE_APPROACH
-        if on_approach.any():
-            link[on_approach] = self._link_table[
-                edge_code[on_approach], state.lane_index[controlled][on_approach], destination[on_approach]
-            ]
-        values = self._builder.build(
-            state, controlled, link, self._turn[index], self._origin_length[index], self.cycle_position_s()
-        )
-        ids = [state.vehicle_ids[i] for i in controlled]
-        self._last = ids
-        self._last_reference = (
-            ids, state.speed_mps[controlled], state.speed_limit_mps[controlled], state.lane_count[controlled],
-            state.role[controlled], state.signals[controlled], self._turn[index],
-        )
-        return Observations(
-            vehicle_ids=ids,
-            values=values,
-            speed_mps=state.speed_mps[controlled],
-            speed_limit_mps=state.speed_limit_mps[controlled],
-            role=state.role[controlled],
-            vehicle_class=self._class[index],
-            fuel=self._fuel[index],
-            model_year=self._year[index],
-        )
-
     def _apply(self, accelerations: np.ndarray | Mapping[str, float]) -> None:
+        """Command the vehicles of the last :meth:`observations`: target speed or release to SUMO.
+
+        Target speed ``clip(v + clip(a, low, high)·dt, 0, limit)``. Hierarchical rule: where
+        SUMO's lane-change model wants a change, it drives the vehicle this step. LC2013 shows a
+        lane-change wish with the blinker (SUMO sets it from the model's own state), so the
+        signal bits find the candidates without a call per vehicle; only a blinker toward the
+        vehicle's own turn is ambiguous (it may be the turn signal near the junction) and is
+        resolved with ``getLaneChangeState``. A vehicle with no finite acceleration is released.
+        """
         if self._last is None:
             raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
-        if not self._use_kernel:
-            self._apply_reference(accelerations)
-            return
         ids = self._last
         values = _acceleration_values(accelerations, ids)
         low, high = self.accel_bounds_mps2
-        # Same rule and arithmetic as _apply_reference (documented there), in the kernel.
         commanded, targets, released, ambiguous = self._kernel.commands(values, low, high, self.scenario.step_s)
         vehicle = self._sumo.vehicle
         for vehicle_id, direction, target in ambiguous:
@@ -669,6 +544,8 @@ class Simulation:
                 targets.append(target)
         speed_set = self._speed_set
         if speed_set:
+            # A vehicle that left the modeled approaches (or stopped being observed) returns to
+            # its car-following model: SUMO keeps a set speed until it is reset.
             gone = speed_set.difference(ids)
             if gone:
                 self._release(gone)
@@ -677,8 +554,8 @@ class Simulation:
                     vehicle.setSpeed(vehicle_id, -1.0)
                     vehicle.setSpeedMode(vehicle_id, 31)
                     speed_set.discard(vehicle_id)
-        # Per vehicle the speed mode is set before its speed, as in _apply_reference; the
-        # order across vehicles does not matter (each call changes only its own vehicle).
+        # Per vehicle the speed mode is set before its speed; the order across vehicles does not
+        # matter (each call changes only its own vehicle).
         if not speed_set.issuperset(commanded):
             new = [vehicle_id for vehicle_id in commanded if vehicle_id not in speed_set]
             set_speed_mode = vehicle.setSpeedMode
@@ -687,54 +564,6 @@ class Simulation:
             speed_set.update(new)
         for _ in map(self._set_speed, commanded, targets):
             pass
-
-    def _apply_reference(self, accelerations: np.ndarray | Mapping[str, float]) -> None:
-        """:meth:`_apply` in numpy (the reference of the compiled kernel)."""
-        if self._last_reference is None:
-            raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
-        ids, speed, limit, lanes, role, signals, turn = self._last_reference
-        values = _acceleration_values(accelerations, ids)
-        vehicle = self._sumo.vehicle
-        low, high = self.accel_bounds_mps2
-        dt = self.scenario.step_s
-        finite = np.isfinite(values)
-        targets = np.minimum(np.maximum(speed + np.minimum(np.maximum(np.where(finite, values, 0.0), low), high) * dt, 0.0), limit)
-        # Hierarchical rule: where SUMO's lane-change model wants a change, it drives the vehicle
-        # this step. LC2013 shows a lane-change wish with the blinker (SUMO sets it from the
-        # model's own state), so the subscription's signal bits find the candidates without a
-        # call per vehicle; only a blinker toward the vehicle's own turn is ambiguous (it may be
-        # the turn signal near the junction) and is resolved with getLaneChangeState.
-        blinker_left = (signals & 2) != 0
-        blinker_right = (signals & 1) != 0
-        changeable = (lanes > 1) & (role != ROLE_JUNCTION) & (blinker_left | blinker_right)
-        turn_side = (blinker_left & (turn == TURN_CODES["left"])) | (blinker_right & (turn == TURN_CODES["right"]))
-        wants = changeable & ~turn_side
-        for position in np.flatnonzero(changeable & turn_side):
-            vehicle_id = ids[position]
-            direction = 1 if blinker_left[position] else -1
-            state = vehicle.getLaneChangeState(vehicle_id, direction)[0]
-            wants[position] = bool(state & (_LCA_LEFT if direction == 1 else _LCA_RIGHT))
-        release = ~finite | wants
-        speed_set = self._speed_set
-        if speed_set:
-            # A vehicle that left the modeled approaches (or stopped being observed) returns to
-            # its car-following model: SUMO keeps a set speed until it is reset.
-            gone = speed_set.difference(ids)
-            if gone:
-                self._release(gone)
-        set_speed = vehicle.setSpeed
-        # Python lists: element access on numpy arrays costs more than the libsumo call itself.
-        for vehicle_id, released, target in zip(ids, release.tolist(), targets.tolist()):
-            if released:
-                if vehicle_id in speed_set:
-                    set_speed(vehicle_id, -1.0)
-                    vehicle.setSpeedMode(vehicle_id, 31)
-                    speed_set.discard(vehicle_id)
-                continue
-            if vehicle_id not in speed_set:
-                vehicle.setSpeedMode(vehicle_id, _CONTROLLED_SPEED_MODE)
-                speed_set.add(vehicle_id)
-            set_speed(vehicle_id, target)
 
     def _release(self, vehicle_ids: set[str]) -> None:
         """Hand vehicles back to SUMO's car-following model (those still in the simulation)."""

@@ -55,3 +55,28 @@ def test_co2_per_vehicle_averages_complete_traversals_only():
     assert row["co2_g"] == pytest.approx(275.0)
     assert (row["vehicles_complete"], row["vehicles_seen"]) == (2, 4)
     assert co2_per_vehicle(scored, []).row(0, named=True)["co2_g_per_vehicle"] is None
+
+
+def test_other_suites_score_the_headline_block_and_the_default_suite_everything(task):
+    # The suites after the first are a sensitivity analysis of the headline (all-weather average,
+    # today's ICE fleet): they score those conditions and the ice powertrain only, with values
+    # equal to the default-suite scoring of the same (powertrain, condition) under that suite.
+    from dataclasses import replace
+
+    wide = replace(
+        task,
+        conditions=(("c0", 20.0, 50.0), ("c1", -5.0, 70.0)),
+        secondary_conditions=(("c0", 20.0, 50.0),),
+        powertrains=(("electric", 1.0, 0.0), ("ice", 0.0, 0.0)),
+        suites=("neuralmoves", "hbefa4"),
+    )
+    rows = run_simulation_task(wide)["emissions"]
+    keys = set(rows.select("suite", "powertrain", "condition").iter_rows())
+    assert keys == {
+        ("neuralmoves", p, c) for p in ("electric", "ice") for c in ("c0", "c1")
+    } | {("hbefa4", "ice", "c0")}
+    alone = run_simulation_task(replace(wide, suites=("hbefa4",), powertrains=(("ice", 0.0, 0.0),),
+                                        conditions=(("c0", 20.0, 50.0),)))["emissions"]
+    assert rows.filter(pl.col("suite") == "hbefa4")["co2_g_per_vehicle"][0] == pytest.approx(
+        alone["co2_g_per_vehicle"][0], rel=1e-12
+    )

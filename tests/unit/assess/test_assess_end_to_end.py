@@ -14,7 +14,7 @@ import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
-COMMAND = [sys.executable, "-m", "ecorust.cli", "assess", "--profile", "smoke", "--workers", "2"]
+COMMAND = [sys.executable, "-m", "ecorust.cli", "assess", "--dataset", "sample-city", "--profile", "smoke", "--workers", "2"]
 COMPARED_TABLES = ("selection", "decisions", "effectiveness", "adoption_curve", "inflow_margin", "spatial")
 
 

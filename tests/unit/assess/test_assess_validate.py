@@ -28,6 +28,9 @@ from ecorust.exceptions import ConfigError, DataError
         ({"max_intersections": 0}, r"max_intersections"),
         ({"queue_statistic": "median"}, r"--queue-statistic"),
         ({"constraint_rule": "lenient"}, r"--constraint-test"),
+        ({"adoption": [0.0]}, r"--adoption levels must be in \(0, 1\]"),
+        ({"adoption": [1.5]}, r"--adoption levels must be in \(0, 1\]"),
+        ({"adoption": []}, r"--adoption levels"),
     ],
 )
 def test_bad_options_fail_in_seconds_before_any_simulation(tmp_path, options, message):
@@ -94,3 +97,18 @@ def test_road_graph_that_does_not_match_the_approaches_names_the_edges(tmp_path)
     (folder / "dataset.toml").write_text((source.road_graph.parent / "dataset.toml").read_text())
     with pytest.raises(DataError, match=r"road graph `road_graph.csv` does not have: intersection `0` approach `A` \(edge_id `nowhere-7`\)"):
         assess_impact(folder / "approaches.csv", output=tmp_path / "out")
+
+
+def test_adoption_and_ceiling_override_the_profile(tmp_path):
+    options = validate_options(profile="full", adoption=[1.0, 0.2, 1.0], ceiling=False, output=tmp_path / "out")
+    assert options.profile.penetrations == (0.2, 1.0) and options.profile.ceiling is False
+    assert validate_options(profile="quick", output=tmp_path / "out").profile.ceiling is False
+    assert validate_options(profile="full", output=tmp_path / "out").profile.ceiling is True
+
+
+def test_cli_adoption_reads_fractions_and_percentages():
+    from ecorust.commands.assess import _levels
+
+    assert _levels("10,100") == [0.1, 1.0] and _levels("0.2") == [0.2] and _levels(None) is None
+    with pytest.raises(ConfigError, match="--adoption must be comma-separated numbers"):
+        _levels("ten")

@@ -159,3 +159,16 @@ def test_control_package_does_not_import_rl():
     code = "import sys, ecorust.control as c; c.get_controller('plan'); print('ecorust.rl' in sys.modules, 'torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "False"]
+
+
+def test_a_run_is_labelled_by_the_controller_spec_it_was_asked_for():
+    # Two settings of one controller must stay apart in every table keyed by controller.
+    from ecorust.sumo import Leg, Scenario, run
+    from ecorust.sumo.signal import default_plan
+
+    legs = (Leg("A", 1, 1, 150.0, 13.9, inflow_vph_per_lane=300.0),
+            Leg("C", 1, 1, 150.0, 13.9, angle_deg=180.0, inflow_vph_per_lane=300.0))
+    scenario = Scenario("label", legs, default_plan(legs), horizon_steps=120, penetration=1.0)
+    result = run(scenario, "plan:speed_step=0.5", seed=0, safety=False, score_emissions=False)
+    assert result.controller == "plan:speed_step=0.5"
+    assert run(scenario, "human", seed=0, safety=False, score_emissions=False).controller == "human"

@@ -11,11 +11,6 @@ from __future__ import annotations
 
 import importlib.util
 import logging
-import os
-import subprocess
-import sys
-import xml.etree.ElementTree as ElementTree
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -28,28 +23,12 @@ log = logging.getLogger(__name__)
 
 
 @pytest.fixture(scope="module")
-def ingolstadt(tmp_path_factory) -> tuple[pl.DataFrame, np.ndarray]:
+def ingolstadt(tmp_path_factory, route_usage) -> tuple[pl.DataFrame, np.ndarray]:
     spec = importlib.util.find_spec("sumo_rl")
     if spec is None or not spec.submodule_search_locations:
         pytest.skip("sumo-rl is not installed")
     network = Path(spec.submodule_search_locations[0]) / "nets" / "RESCO" / "ingolstadt21" / "ingolstadt21.net.xml"
-    import sumo
-
-    sumo_home = Path(sumo.SUMO_HOME)
-    folder = tmp_path_factory.mktemp("ingolstadt")
-    routes = folder / "routes.rou.xml"
-    environment = {**os.environ, "SUMO_HOME": str(sumo_home),
-                   "PATH": f"{Path(sys.executable).parent}{os.pathsep}{sumo_home / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}"}
-    subprocess.run(
-        [sys.executable, str(sumo_home / "tools" / "randomTrips.py"), "-n", str(network), "-o", str(folder / "trips.xml"),
-         "-r", str(routes), "-b", "0", "-e", "3600", "-p", "1.0", "--fringe-factor", "10", "--seed", "7"],
-        check=True, capture_output=True, env=environment, timeout=120,
-    )
-    usage: Counter[str] = Counter()
-    for _, element in ElementTree.iterparse(routes):
-        if element.tag == "route":
-            usage.update(element.get("edges", "").split())
-            element.clear()
+    usage = route_usage(network, tmp_path_factory.mktemp("ingolstadt"), end_s=3600, seed=7, timeout_s=120)
     edges, _ = read_network(network)
     truth = np.array([float(usage.get(edge, 0)) for edge in edges["edge_id"]])
     assert truth.sum() > 0

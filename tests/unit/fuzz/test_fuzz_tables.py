@@ -189,10 +189,11 @@ def suite():
 
 
 def _score_or_error(suite, trajectories: Path, conditions: Path | None, columns) -> None:
-    from ecorust.emissions.io import check_trajectories, read_conditions, read_table, score_trajectories
+    from ecorust.emissions.io import check_trajectories, read_conditions, score_trajectories
+    from ecorust.tables import read_table
 
     try:
-        frame = check_trajectories(read_table(trajectories), trajectories)
+        frame = check_trajectories(read_table(trajectories, "trajectory table"), trajectories)
         table = read_conditions(conditions) if conditions is not None else None
         scored = score_trajectories(frame, suite, table, by=None)
     except EcorustError as error:
@@ -241,12 +242,13 @@ PAIRS = {
 @FUZZ
 @given(data=faulty_file(PAIRS))
 def test_idm_pairs(tmp_path_factory, data):
-    from ecorust.calibration import build_observations, read_table
+    from ecorust.calibration import build_observations
+    from ecorust.tables import read_table
 
     path = tmp_path_factory.mktemp("pairs") / "pairs.csv"
     path.write_bytes(data)
     try:
-        observations = build_observations(read_table(path), min_observations=1)
+        observations = build_observations(read_table(path, "trajectory file"), min_observations=1)
     except EcorustError as error:
         _accept_error(error, path, PAIRS)
         return

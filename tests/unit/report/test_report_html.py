@@ -163,3 +163,31 @@ def test_geojson_has_a_point_per_intersection_with_its_benefit_per_level(assessm
     assert {"benefit_10pct", "benefit_20pct", "benefit_50pct"} <= set(first["properties"])
     assert first["properties"]["aadt_veh"] == pytest.approx(6000.0)
     assert first["geometry"]["coordinates"] == pytest.approx([-111.9 + 0.02, 40.02])
+
+
+def test_approach_lines_of_the_embedded_salt_lake_city_follow_its_networks():
+    # The embedded IntersectionZoo networks are schematic legs in local metres: each approach
+    # edge `<leg>2TL` becomes a line (lon, lat) ending at the junction, placed at the
+    # intersection's published coordinates, as long as the network's lane (by hand: haversine).
+    import math
+
+    from ecorust.assess.pipeline import _approach_geometry, load_stage
+
+    loaded = load_stage("salt-lake-city", False, [])
+    lines = _approach_geometry(loaded, ["0"])["0"]
+    assert sorted(lines) == ["A", "B", "C", "D"]
+    row = loaded.approaches.filter(pl.col("intersection_id").cast(pl.String) == "0").row(0, named=True)
+    lat0, lon0 = row["latitude"], row["longitude"]
+
+    def metres(a, b):
+        p1, p2 = math.radians(a[1]), math.radians(b[1])
+        h = math.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(math.radians(b[0] - a[0]) / 2) ** 2
+        return 2 * 6_371_008.8 * math.asin(math.sqrt(h))
+
+    # net.net.xml of intersection 0: lane A2TL_0 runs 434 m from (472.17, 1398.22) to (472.17,
+    # 964.35) towards the junction at (476.97, 953.95), i.e. from the north.
+    a = lines["A"]
+    assert metres(a[0], a[-1]) == pytest.approx(1398.22 - 964.35, rel=1e-3)
+    assert metres(a[-1], [lon0, lat0]) == pytest.approx(math.hypot(476.97 - 472.17, 964.35 - 953.95), rel=1e-2)
+    assert a[0][1] > lat0 > lines["C"][0][1]  # A comes from the north, C from the south
+    assert _approach_geometry(load_stage("sample-city", False, []), ["0"]) == {}

@@ -17,19 +17,32 @@ import pytest
 from ecorust.control.observation import FEATURES
 from ecorust.sumo import Simulation
 
-DATA = Path(__file__).parent / "data"
-_spec = importlib.util.spec_from_file_location("make_observation_reference", DATA / "make_observation_reference.py")
-assert _spec is not None and _spec.loader is not None
-reference = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(reference)
+HERE = Path(__file__).parent
+DATA = HERE / "data"
+
+
+def _load(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+reference = _load("make_observation_reference", DATA / "make_observation_reference.py")
+#: :class:`ReferenceSimulation`: the numpy paths the kernel replaced (the test oracle).
+ReferenceSimulation = _load("reference_simulation", HERE / "reference_simulation.py").ReferenceSimulation
+
+
+def simulation_class(use_kernel: bool) -> type[Simulation]:
+    return Simulation if use_kernel else ReferenceSimulation
 
 
 def replay(name: str, use_kernel: bool):
     """Re-run a recorded scenario and yield (step, observation, state) with the stored ones."""
     recorded = np.load(DATA / f"observation_reference_{name}.npz")
     scenario = reference.reference_scenarios()[name]
-    simulation = Simulation(scenario, "random:5", record=False)
-    simulation._use_kernel = use_kernel
+    simulation = simulation_class(use_kernel)(scenario, "random:5", record=False)
     simulation.reset(5)
     offsets = np.concatenate([[0], np.cumsum(recorded["counts"])])
     state_offsets = np.concatenate([[0], np.cumsum(recorded["state_counts"])])
@@ -107,8 +120,7 @@ def test_mapping_actions_and_releases_match_the_numpy_path():
     scenario = reference.reference_scenarios()["four_way"]
     runs = []
     for use_kernel in (True, False):
-        simulation = Simulation(scenario, "random:2", record=False)
-        simulation._use_kernel = use_kernel
+        simulation = simulation_class(use_kernel)(scenario, "random:2", record=False)
         simulation.reset(2)
         rng = np.random.default_rng(2)
         seen = []

@@ -1,7 +1,7 @@
 """Record the observations of two seeded SUMO runs as the reference of the observation tests.
 
-Written with the numpy observation builder (before the Rust kernel replaced it in the
-simulation loop); ``test_control_kernel.py`` replays the same runs and checks that every step's
+Written with the numpy observation builder (first before the Rust kernel replaced it in the
+simulation loop; now with its numpy paths, ``../reference_simulation.py``); ``test_control_kernel.py`` replays the same runs and checks that every step's
 observations, state arrays and control effects are unchanged. Regenerate only when the
 observation definition itself changes on purpose::
 
@@ -41,12 +41,24 @@ STATE_FIELDS = ("index", "speed_mps", "position_m", "length_m", "lane_key", "lan
                 "distance_to_stop_m", "signals", "speed_limit_mps")
 
 
+def _reference_simulation() -> type[Simulation]:
+    """:class:`ReferenceSimulation` of ``../reference_simulation.py`` (the numpy paths)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reference_simulation", HERE.parent / "reference_simulation.py")
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load {HERE.parent / 'reference_simulation.py'}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.ReferenceSimulation
+
+
 def record(scenario: Scenario, seed: int) -> dict[str, np.ndarray]:
     """Observations, state arrays and ids of every step (concatenated, with per-step counts)."""
     columns: dict[str, list] = {"ids": [], "counts": [], "state_ids": [], "state_counts": [], "values": [],
                                 "speed_mps": [], "speed_limit_mps": [], "obs_role": [], "vehicle_class": [],
                                 "fuel": [], "model_year": [], **{f"state_{name}": [] for name in STATE_FIELDS}}
-    simulation = Simulation(scenario, f"random:{seed}", record=False)
+    simulation = _reference_simulation()(scenario, f"random:{seed}", record=False)
     simulation.reset(seed)
     try:
         while not simulation.done:
