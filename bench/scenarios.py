@@ -11,9 +11,10 @@ timing, ``--check`` (default 16,000 rows) writes both to Parquet and asserts the
 equal rows once sorted by the factor levels (Enum vs String compared as text, floats to 1e-12),
 ``scenario_id`` a permutation of 0..n-1 in both, and the two key numberings a bijection.
 
-Parquet: ecorust writes ``scenarios.parquet`` with its Rust writer (the ``parquet`` crate's Arrow
-column writers: string levels as dictionary arrays keyed by level ids, the other columns
-dictionary- or delta-encoded by the library, one row group per 131,072-row chunk) and ``simulation_keys.parquet``
+Parquet: ecorust writes ``scenarios.parquet`` with its Rust writer (on the ``parquet`` crate: the
+level, block and derived columns dictionary-encoded from their level ids, ``scenario_id`` and
+``simulation_key`` delta-encoded by the crate's Arrow column writers, one row group per
+131,072-row chunk) and ``simulation_keys.parquet``
 with Polars. Both sides use the same settings: zstd level 1 pages and column statistics (min,
 max, null count) for both files; the reference uses Polars' ``write_parquet`` defaults otherwise.
 

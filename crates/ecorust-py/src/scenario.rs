@@ -264,7 +264,8 @@ impl ScenarioEnumerator {
             .ok_or_else(|| CoreError::new(Kind::Config, format!("`{path}` is already finished")))?;
         let inner = &mut slf.inner;
         let (rows, kept) = detach(py, || {
-            let chunk = inner.next_chunk(max_rows)?;
+            // The writer looks derived values up from the levels; the frame needs them.
+            let chunk = inner.next_chunk_with(max_rows, collect)?;
             let rows = chunk.len();
             let kept = collect.then(|| chunk.clone());
             sink.write_chunk(chunk)

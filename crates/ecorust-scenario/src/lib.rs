@@ -2,8 +2,9 @@
 //!
 //! - [`tree`]: the generic scenario tree (dimensions, blocks, validity rules, derived values),
 //!   streamed as columnar chunks together with the table of distinct simulation keys.
-//! - [`parquet`]: streams scenario chunks to a Parquet file through the `parquet` crate's
-//!   Arrow column writers (string levels as dictionary arrays keyed by level ids).
+//! - [`parquet`]: streams scenario chunks to a Parquet file through the `parquet` crate;
+//!   the level, block and derived columns are dictionary-encoded from their level ids
+//!   (`pages`), `scenario_id` and `simulation_key` by the crate's Arrow column writers.
 //! - [`grid`]: the per-partition training-environment grid and the 28 partitions
 //!   (adoption level × lane/phase class) of the study (DESIGN §4).
 //!
@@ -12,6 +13,7 @@
 
 pub mod error;
 pub mod grid;
+mod pages;
 pub mod parquet;
 pub mod tree;
 

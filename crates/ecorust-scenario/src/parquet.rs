@@ -1,19 +1,20 @@
 //! The Parquet writer of scenario chunks, on the `parquet` crate of the Apache Arrow Rust
-//! project (its Arrow column writers; no format code of our own).
+//! project.
 //!
 //! Every column of the scenario table is a function of a few level ids: the block, a factor
 //! level (season, hour, intersection…) or a derived-value table indexed by levels (temperature
-//! by season × weather, inflow by intersection × hour). A level column with string values goes
-//! to the library as an Arrow dictionary array whose keys are the rows' level ids and whose
-//! values are the level names (shared by every chunk): the library interns each level name
-//! once per row group and maps the keys, so no row value is hashed; its dictionary page holds
-//! the names the row group uses, in order of first use, and its data pages the indices,
-//! RLE/bit-packed. Integer and float level columns and the derived columns are gathered from
-//! their tables and dictionary-encoded by the library. `scenario_id` and `simulation_key` use
-//! `DELTA_BINARY_PACKED`. One row group per chunk, written as soon as it is encoded (memory is
-//! bounded by one chunk); the columns of a row group are encoded on up to `threads` threads.
-//! Pages are format v1, zstd-compressed; statistics (min, max, null count) per column chunk and
-//! per page (the column and offset indices).
+//! by season × weather, inflow by intersection × hour). Those columns are dictionary-encoded
+//! from their keys (the level id, block index or derived-table index of each row) by
+//! [`crate::pages`]: the dictionary page holds the table entries the row group uses, in order
+//! of first use, and the data pages their indices, RLE/bit-packed; no row value is hashed and
+//! statistics are taken over the used entries. The crate writes the page headers, the column
+//! metadata and statistics, the column and offset indices and the footer
+//! (`SerializedRowGroupWriter::append_column`). `scenario_id` and `simulation_key` go through
+//! the crate's own Arrow column writers with `DELTA_BINARY_PACKED`. One row group per chunk,
+//! written as soon as it is encoded (memory is bounded by one chunk); the columns of a row
+//! group are encoded on up to `threads` threads. Pages are format v1 of at most
+//! [`crate::pages::PAGE_ROWS`] rows, zstd-compressed; statistics (min, max, null count) per
+//! column chunk and per page (the column and offset indices).
 //!
 //! Columns are `OPTIONAL`; a NaN in a float table is written as null. The library's own Arrow
 //! schema is not stored: the caller passes the key-value metadata (e.g. the `ARROW:schema` that
@@ -28,19 +29,19 @@ use ::parquet::arrow::arrow_writer::{
 };
 use ::parquet::arrow::ArrowSchemaConverter;
 use ::parquet::basic::{Compression, Encoding, ZstdLevel};
+use ::parquet::column::writer::ColumnCloseResult;
 use ::parquet::errors::ParquetError;
 use ::parquet::file::metadata::KeyValue;
 use ::parquet::file::properties::WriterProperties;
 use ::parquet::file::writer::SerializedFileWriter;
-use ::parquet::schema::types::ColumnPath;
-use arrow_array::types::UInt32Type;
-use arrow_array::{
-    ArrayRef, DictionaryArray, Float64Array, Int64Array, StringArray, UInt32Array, UInt64Array,
-};
-use arrow_buffer::{NullBuffer, ScalarBuffer};
+use ::parquet::schema::types::{ColumnDescPtr, ColumnPath};
+use arrow_array::{ArrayRef, UInt32Array, UInt64Array};
+use arrow_buffer::ScalarBuffer;
 use arrow_schema::{DataType, Field, Schema};
+use bytes::Bytes;
 
 use crate::error::{config, ScenarioError};
+use crate::pages::{dictionary_chunk, physical_type, Scratch};
 use crate::tree::{Chunk, TreeSpec};
 
 /// Values of a dictionary column, indexed by level id (or block index).
@@ -55,7 +56,7 @@ pub enum Dictionary {
 }
 
 impl Dictionary {
-    fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         match self {
             Dictionary::Utf8(values) => values.len(),
             Dictionary::Int64(values) => values.len(),
@@ -80,7 +81,8 @@ pub enum Source {
         /// One value per level id.
         values: Dictionary,
     },
-    /// A derived column of the spec, [`Chunk::derived`] (`DOUBLE`; NaN is null).
+    /// A derived column of the spec (`DOUBLE`; NaN is null), looked up in its table from the
+    /// levels of its dimensions ([`Chunk::derived`] is not read).
     Derived(usize),
 }
 
@@ -93,131 +95,99 @@ pub struct OutputColumn {
     pub source: Source,
 }
 
-/// A dictionary in the form the arrays of a chunk are built from.
-enum Table {
-    /// The values of an Arrow dictionary array (a `StringArray`), shared by every chunk.
-    Utf8(ArrayRef),
-    Int64(Vec<i64>),
-    Float64(Vec<f64>),
-}
-
 /// Where a column's values come from, with its table compiled.
 enum Kind {
     ScenarioId,
     Key,
-    Block(Table),
-    Level(usize, Table),
-    /// A derived column and whether its table holds a NaN.
-    Derived(usize, bool),
+    Block(Dictionary),
+    Level(usize, Dictionary),
+    /// A derived table: its dimensions with their row-major strides.
+    Derived(Vec<(usize, u32)>, Dictionary),
 }
 
-/// The columns of one chunk as Arrow buffers (moved from the chunk, not copied).
+/// The columns of one chunk (moved from the chunk, not copied).
 struct ChunkBuffers {
     rows: usize,
     scenario_id: ScalarBuffer<u64>,
     key: ScalarBuffer<u32>,
-    block: ScalarBuffer<u32>,
-    levels: Vec<ScalarBuffer<u32>>,
-    derived: Vec<ScalarBuffer<f64>>,
+    block: Vec<u32>,
+    levels: Vec<Vec<u32>>,
 }
 
 fn parquet_error(error: ParquetError) -> ScenarioError {
     ScenarioError::Data(format!("cannot write the Parquet file: {error}"))
 }
 
-/// A float column; NaN is null (`may_be_nan`: whether its table holds a NaN at all).
-fn float_array(values: ScalarBuffer<f64>, may_be_nan: bool) -> ArrayRef {
-    let nulls = (may_be_nan && values.iter().any(|value| value.is_nan())).then(|| {
-        values
-            .iter()
-            .map(|value| !value.is_nan())
-            .collect::<NullBuffer>()
-    });
-    Arc::new(Float64Array::new(values, nulls))
-}
-
-fn has_nan(values: &[f64]) -> bool {
-    values.iter().any(|value| value.is_nan())
-}
-
-/// `table[key]` for every key, or an error naming the column if a key is out of range.
-fn gather<T: Copy>(name: &str, table: &[T], keys: &[u32]) -> Result<Vec<T>, ScenarioError> {
-    if let Some(&key) = keys.iter().max() {
-        if key as usize >= table.len() {
-            return Err(ScenarioError::Data(format!(
-                "column `{name}`: level id {key} has no dictionary value (the dictionary has {})",
-                table.len()
-            )));
-        }
-    }
-    Ok(keys.iter().map(|&key| table[key as usize]).collect())
-}
-
 impl Kind {
-    /// The Arrow type of the column's arrays.
+    /// The Arrow type the column's Parquet type is derived from.
     fn data_type(&self) -> DataType {
         match self {
             Kind::ScenarioId => DataType::UInt64,
             Kind::Key => DataType::UInt32,
-            Kind::Block(table) | Kind::Level(_, table) => match table {
-                Table::Utf8(_) => {
-                    DataType::Dictionary(Box::new(DataType::UInt32), Box::new(DataType::Utf8))
-                }
-                Table::Int64(_) => DataType::Int64,
-                Table::Float64(_) => DataType::Float64,
+            Kind::Block(table) | Kind::Level(_, table) | Kind::Derived(_, table) => match table {
+                Dictionary::Utf8(_) => DataType::Utf8,
+                Dictionary::Int64(_) => DataType::Int64,
+                Dictionary::Float64(_) => DataType::Float64,
             },
-            Kind::Derived(..) => DataType::Float64,
         }
     }
-
-    /// The column of `chunk` as an Arrow array.
-    fn array(&self, name: &str, chunk: &ChunkBuffers) -> Result<ArrayRef, ScenarioError> {
-        let lookup = |table: &Table, keys: &ScalarBuffer<u32>| -> Result<ArrayRef, ScenarioError> {
-            Ok(match table {
-                Table::Utf8(values) => Arc::new(
-                    DictionaryArray::<UInt32Type>::try_new(
-                        UInt32Array::new(keys.clone(), None),
-                        Arc::clone(values),
-                    )
-                    .map_err(|error| ScenarioError::Data(format!("column `{name}`: {error}")))?,
-                ),
-                Table::Int64(values) => Arc::new(Int64Array::from(gather(name, values, keys)?)),
-                Table::Float64(values) => {
-                    float_array(gather(name, values, keys)?.into(), has_nan(values))
-                }
-            })
-        };
-        Ok(match self {
-            Kind::ScenarioId => Arc::new(UInt64Array::new(chunk.scenario_id.clone(), None)),
-            Kind::Key => Arc::new(UInt32Array::new(chunk.key.clone(), None)),
-            Kind::Block(table) => lookup(table, &chunk.block)?,
-            Kind::Level(dimension, table) => lookup(table, &chunk.levels[*dimension])?,
-            Kind::Derived(index, may_be_nan) => {
-                float_array(chunk.derived[*index].clone(), *may_be_nan)
-            }
-        })
-    }
 }
+
+/// An encoded column chunk, ready to be appended to its row group.
+enum Encoded {
+    /// From the crate's Arrow column writer.
+    Arrow(ArrowColumnChunk),
+    /// From [`dictionary_chunk`]: the pages and their close result.
+    Pages(Bytes, ColumnCloseResult),
+}
+
+/// A column encoded by a thread: its index and the result.
+type Done = (usize, Result<Encoded, ScenarioError>);
 
 /// A compiled output column.
 struct Column {
     name: String,
     kind: Kind,
     field: Field,
+    descr: ColumnDescPtr,
 }
 
 impl Column {
-    /// Encode the column of `chunk` with `writer`.
+    /// Encode the column of `chunk`: with `writer` for `scenario_id` and `simulation_key`,
+    /// from its keys otherwise.
     fn encode(
         &self,
-        mut writer: ArrowColumnWriter,
+        writer: ArrowColumnWriter,
         chunk: &ChunkBuffers,
-    ) -> Result<ArrowColumnChunk, ScenarioError> {
-        let array = self.kind.array(&self.name, chunk)?;
+        compression: Compression,
+        scratch: &mut Scratch,
+    ) -> Result<Encoded, ScenarioError> {
+        let pages = |table: &Dictionary, keys: &[u32], scratch: &mut Scratch| {
+            dictionary_chunk(&self.name, &self.descr, compression, table, keys, scratch)
+                .map(|(bytes, close)| Encoded::Pages(bytes, close))
+        };
+        let array: ArrayRef = match &self.kind {
+            Kind::ScenarioId => Arc::new(UInt64Array::new(chunk.scenario_id.clone(), None)),
+            Kind::Key => Arc::new(UInt32Array::new(chunk.key.clone(), None)),
+            Kind::Block(table) => return pages(table, &chunk.block, scratch),
+            Kind::Level(dimension, table) => {
+                return pages(table, &chunk.levels[*dimension], scratch)
+            }
+            Kind::Derived(strides, table) => {
+                let mut index = vec![0u32; chunk.rows];
+                for &(dimension, stride) in strides {
+                    for (slot, &level) in index.iter_mut().zip(&chunk.levels[dimension]) {
+                        *slot += level * stride;
+                    }
+                }
+                return pages(table, &index, scratch);
+            }
+        };
+        let mut writer = writer;
         for leaf in compute_leaves(&self.field, &array).map_err(parquet_error)? {
             writer.write(&leaf).map_err(parquet_error)?;
         }
-        writer.close().map_err(parquet_error)
+        writer.close().map(Encoded::Arrow).map_err(parquet_error)
     }
 }
 
@@ -226,6 +196,7 @@ pub struct ParquetWriter<W: Write + Send> {
     file: SerializedFileWriter<W>,
     factory: ArrowRowGroupWriterFactory,
     columns: Vec<Column>,
+    compression: Compression,
     level: i32,
     threads: usize,
     rows: u64,
@@ -247,10 +218,11 @@ impl<W: Write + Send> ParquetWriter<W> {
         if columns.is_empty() {
             return Err(config("a Parquet file needs at least one column"));
         }
-        let compression = ZstdLevel::try_new(level)
+        let zstd_level = ZstdLevel::try_new(level)
             .map_err(|error| config(format!("zstd level `{level}` is not usable: {error}")))?;
+        let compression = Compression::ZSTD(zstd_level);
         let mut properties = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(compression))
+            .set_compression(compression)
             .set_max_row_group_row_count(None)
             .set_key_value_metadata((!metadata.is_empty()).then(|| {
                 metadata
@@ -268,11 +240,7 @@ impl<W: Write + Send> ParquetWriter<W> {
                         values.len()
                     )));
                 }
-                Ok(match values {
-                    Dictionary::Utf8(values) => Table::Utf8(Arc::new(StringArray::from(values))),
-                    Dictionary::Int64(values) => Table::Int64(values),
-                    Dictionary::Float64(values) => Table::Float64(values),
-                })
+                Ok(values)
             };
             let kind = match column.source.clone() {
                 Source::ScenarioId => Kind::ScenarioId,
@@ -299,7 +267,21 @@ impl<W: Write + Send> ParquetWriter<W> {
                             spec.derived.len()
                         ))
                     })?;
-                    Kind::Derived(index, has_nan(&derived.values))
+                    // Keys are u32 (below the remap marks of `pages`).
+                    if derived.values.len() >= (u32::MAX - 1) as usize {
+                        return Err(config(format!(
+                            "column `{}`: derived table of {} values is too large",
+                            column.name,
+                            derived.values.len()
+                        )));
+                    }
+                    let strides = derived
+                        .dimensions
+                        .iter()
+                        .zip(spec.derived_strides(derived))
+                        .map(|(&dimension, stride)| (dimension, stride as u32))
+                        .collect();
+                    Kind::Derived(strides, Dictionary::Float64(derived.values.clone()))
                 }
             };
             if matches!(kind, Kind::ScenarioId | Kind::Key) {
@@ -309,17 +291,13 @@ impl<W: Write + Send> ParquetWriter<W> {
                     .set_column_encoding(path, Encoding::DELTA_BINARY_PACKED);
             }
             let field = Field::new(column.name.as_str(), kind.data_type(), true);
-            compiled.push(Column {
-                name: column.name,
-                kind,
-                field,
-            });
+            compiled.push((column.name, kind, field));
         }
         let properties = Arc::new(properties.build());
         let schema = Arc::new(Schema::new(
             compiled
                 .iter()
-                .map(|column| column.field.clone())
+                .map(|(_, _, field)| field.clone())
                 .collect::<Vec<_>>(),
         ));
         let parquet_schema = ArrowSchemaConverter::new()
@@ -329,6 +307,31 @@ impl<W: Write + Send> ParquetWriter<W> {
         let file = SerializedFileWriter::new(sink, parquet_schema.root_schema_ptr(), properties)
             .map_err(parquet_error)?;
         let factory = ArrowRowGroupWriterFactory::try_new(&file, schema).map_err(parquet_error)?;
+        let descriptors = file.schema_descr().columns().to_vec();
+        if descriptors.len() != compiled.len() {
+            return Err(config(format!(
+                "the Parquet schema has {} leaf columns for {} columns",
+                descriptors.len(),
+                compiled.len()
+            )));
+        }
+        let mut columns = Vec::with_capacity(compiled.len());
+        for ((name, kind, field), descr) in compiled.into_iter().zip(descriptors) {
+            if let Kind::Block(table) | Kind::Level(_, table) | Kind::Derived(_, table) = &kind {
+                if descr.physical_type() != physical_type(table) {
+                    return Err(config(format!(
+                        "column `{name}`: the Parquet schema stores it as {:?}",
+                        descr.physical_type()
+                    )));
+                }
+            }
+            columns.push(Column {
+                name,
+                kind,
+                field,
+                descr,
+            });
+        }
         // By default columns are encoded on up to 2 threads (the scenario table has ~15
         // columns of unequal cost; more threads gain little on the machines this runs on).
         let threads = if threads == 0 {
@@ -336,11 +339,12 @@ impl<W: Write + Send> ParquetWriter<W> {
         } else {
             threads
         }
-        .min(compiled.len());
+        .min(columns.len());
         Ok(Self {
             file,
             factory,
-            columns: compiled,
+            columns,
+            compression,
             level,
             threads,
             rows: 0,
@@ -370,36 +374,38 @@ impl<W: Write + Send> ParquetWriter<W> {
                 )))
             }
         };
+        let level = |name: &str, dimension: usize| {
+            check(
+                name,
+                format!("level ids of dimension {dimension}"),
+                chunk.levels.get(dimension).map_or(0, Vec::len),
+            )
+        };
         for column in &self.columns {
             let name = column.name.as_str();
             match &column.kind {
                 Kind::ScenarioId => {}
                 Kind::Key => check(name, "keys".into(), chunk.key.len())?,
                 Kind::Block(_) => check(name, "blocks".into(), chunk.block.len())?,
-                Kind::Level(dimension, _) => check(
-                    name,
-                    format!("level ids of dimension {dimension}"),
-                    chunk.levels.get(*dimension).map_or(0, Vec::len),
-                )?,
-                Kind::Derived(index, _) => check(
-                    name,
-                    format!("values of derived column {index}"),
-                    chunk.derived.get(*index).map_or(0, Vec::len),
-                )?,
+                Kind::Level(dimension, _) => level(name, *dimension)?,
+                Kind::Derived(strides, _) => {
+                    for &(dimension, _) in strides {
+                        level(name, dimension)?;
+                    }
+                }
             }
         }
         Ok(ChunkBuffers {
             rows,
             scenario_id: chunk.scenario_id.into(),
             key: chunk.key.into(),
-            block: chunk.block.into(),
-            levels: chunk.levels.into_iter().map(ScalarBuffer::from).collect(),
-            derived: chunk.derived.into_iter().map(ScalarBuffer::from).collect(),
+            block: chunk.block,
+            levels: chunk.levels,
         })
     }
 
-    /// Write `chunk` (from [`crate::Enumerator::next_chunk`], derived values included) as one
-    /// row group; nothing for an empty chunk.
+    /// Write `chunk` (from [`crate::Enumerator::next_chunk`]) as one row group; nothing for an
+    /// empty chunk.
     pub fn write_chunk(&mut self, chunk: Chunk) -> Result<(), ScenarioError> {
         if chunk.is_empty() {
             return Ok(());
@@ -419,9 +425,11 @@ impl<W: Write + Send> ParquetWriter<W> {
         let encoded = self.encode(writers, &chunk)?;
         let mut group = self.file.next_row_group().map_err(parquet_error)?;
         for column in encoded {
-            column
-                .append_to_row_group(&mut group)
-                .map_err(parquet_error)?;
+            match column {
+                Encoded::Arrow(column) => column.append_to_row_group(&mut group),
+                Encoded::Pages(bytes, close) => group.append_column(&bytes, close),
+            }
+            .map_err(parquet_error)?;
         }
         group.close().map_err(parquet_error)?;
         self.rows += chunk.rows as u64;
@@ -434,13 +442,15 @@ impl<W: Write + Send> ParquetWriter<W> {
         &self,
         writers: Vec<ArrowColumnWriter>,
         chunk: &ChunkBuffers,
-    ) -> Result<Vec<ArrowColumnChunk>, ScenarioError> {
+    ) -> Result<Vec<Encoded>, ScenarioError> {
         let columns = &self.columns;
+        let (compression, level) = (self.compression, self.level);
         if self.threads <= 1 {
+            let mut scratch = Scratch::new(level)?;
             return columns
                 .iter()
                 .zip(writers)
-                .map(|(column, writer)| column.encode(writer, chunk))
+                .map(|(column, writer)| column.encode(writer, chunk, compression, &mut scratch))
                 .collect();
         }
         let queue = Mutex::new(writers.into_iter().enumerate());
@@ -450,12 +460,16 @@ impl<W: Write + Send> ParquetWriter<W> {
         let done = std::thread::scope(|scope| {
             let handles: Vec<_> = (0..self.threads)
                 .map(|_| {
-                    scope.spawn(|| {
+                    scope.spawn(|| -> Result<Vec<Done>, ScenarioError> {
+                        let mut scratch = Scratch::new(level)?;
                         let mut done = Vec::new();
                         while let Some((index, writer)) = next() {
-                            done.push((index, columns[index].encode(writer, chunk)));
+                            done.push((
+                                index,
+                                columns[index].encode(writer, chunk, compression, &mut scratch),
+                            ));
                         }
-                        done
+                        Ok(done)
                     })
                 })
                 .collect();
@@ -464,11 +478,11 @@ impl<W: Write + Send> ParquetWriter<W> {
                 .map(|handle| handle.join())
                 .collect::<Vec<_>>()
         });
-        let mut encoded: Vec<Option<ArrowColumnChunk>> = (0..columns.len()).map(|_| None).collect();
+        let mut encoded: Vec<Option<Encoded>> = (0..columns.len()).map(|_| None).collect();
         for thread in done {
             let thread = thread.map_err(|_| {
                 ScenarioError::Data("a Parquet encoding thread panicked".to_string())
-            })?;
+            })??;
             for (index, column) in thread {
                 encoded[index] = Some(column?);
             }
@@ -574,13 +588,22 @@ mod tests {
     }
 
     fn write(threads: usize, chunk_rows: usize) -> Result<(Vec<u8>, Vec<Chunk>), ScenarioError> {
+        write_with(threads, chunk_rows, true)
+    }
+
+    /// Write the test tree; `derived`: whether the chunks carry their derived values.
+    fn write_with(
+        threads: usize,
+        chunk_rows: usize,
+        derived: bool,
+    ) -> Result<(Vec<u8>, Vec<Chunk>), ScenarioError> {
         let spec = spec();
         let mut enumerator = Enumerator::new(spec.clone())?;
         let metadata = vec![("origin".to_string(), "test".to_string())];
         let mut writer = ParquetWriter::new(Vec::new(), &spec, columns(), metadata, 1, threads)?;
         let mut chunks = Vec::new();
         loop {
-            let chunk = enumerator.next_chunk(chunk_rows)?;
+            let chunk = enumerator.next_chunk_with(chunk_rows, derived)?;
             if chunk.is_empty() {
                 break;
             }
@@ -593,11 +616,17 @@ mod tests {
 
     /// The file read back with the crate's Arrow reader holds the enumerated rows: level names
     /// and ids looked up in their dictionaries, NaN as null, one row group per chunk; the same
-    /// bytes with 1 and 2 threads.
+    /// bytes with 1 and 2 threads, and from chunks without their derived values.
     #[test]
     fn writer_round_trips_and_is_thread_independent() -> Result<(), Box<dyn std::error::Error>> {
         let (bytes, chunks) = write(1, 6)?;
         assert_eq!(write(2, 6)?.0, bytes);
+        // The writer looks the derived values up itself: chunks without them, same file.
+        let (without, bare) = write_with(1, 6, false)?;
+        assert!(bare
+            .iter()
+            .all(|chunk| chunk.derived.iter().all(Vec::is_empty)));
+        assert_eq!(without, bytes);
         let bytes = ::bytes::Bytes::from(bytes);
         let reader = SerializedFileReader::new(bytes.clone())?;
         let metadata = reader.metadata();
@@ -668,6 +697,110 @@ mod tests {
         Ok(())
     }
 
+    /// A row group of more than [`crate::pages::PAGE_ROWS`] rows is split into pages; the
+    /// crate's reader reads every value back, and the page index (column and offset index)
+    /// holds each page's min/max and first row, as the crate's own writer would.
+    #[test]
+    fn long_row_groups_have_pages_and_a_page_index() -> Result<(), Box<dyn std::error::Error>> {
+        use ::parquet::arrow::arrow_reader::ArrowReaderOptions;
+        use ::parquet::file::metadata::PageIndexPolicy;
+        use ::parquet::file::page_index::column_index::ColumnIndexMetaData;
+        let count = 25_000u32;
+        let spec = TreeSpec {
+            dimensions: vec![
+                Dimension {
+                    name: "intersection".into(),
+                    level_count: count,
+                    dynamic: true,
+                },
+                Dimension {
+                    name: "hour".into(),
+                    level_count: 2,
+                    dynamic: true,
+                },
+            ],
+            blocks: vec![Block {
+                name: "a".into(),
+                levels: vec![(0..count).collect(), vec![0, 1]],
+            }],
+            rules: vec![],
+            derived: vec![Derived {
+                name: "inflow".into(),
+                dimensions: vec![0, 1],
+                values: (0..2 * count).map(|v| f64::from(v) * 0.5).collect(),
+            }],
+            seed: 3,
+        };
+        let columns = vec![
+            OutputColumn {
+                name: "intersection".into(),
+                source: Source::Level {
+                    dimension: 0,
+                    values: Dictionary::Int64((0..i64::from(count)).map(|v| 1000 + v).collect()),
+                },
+            },
+            OutputColumn {
+                name: "hour".into(),
+                source: Source::Level {
+                    dimension: 1,
+                    values: Dictionary::Utf8(vec!["peak".into(), "off_peak".into()]),
+                },
+            },
+            OutputColumn {
+                name: "inflow".into(),
+                source: Source::Derived(0),
+            },
+        ];
+        let mut enumerator = Enumerator::new(spec.clone())?;
+        let mut writer = ParquetWriter::new(Vec::new(), &spec, columns, vec![], 1, 2)?;
+        let chunk = enumerator.next_chunk(1_000_000)?;
+        let rows = chunk.len();
+        assert_eq!(rows, 50_000);
+        writer.write_chunk(chunk.clone())?;
+        let bytes = ::bytes::Bytes::from(writer.finish()?);
+        let options = ArrowReaderOptions::new().with_page_index_policy(PageIndexPolicy::Required);
+        let builder = ParquetRecordBatchReaderBuilder::try_new_with_options(bytes, options)?;
+        let metadata = builder.metadata().clone();
+        let index = metadata.page_index_for_row_group(0);
+        for column in 0..3 {
+            let pages = index.page_locations(column).ok_or("no offset index")?;
+            assert_eq!(pages.len(), 3);
+            let firsts: Vec<i64> = pages.iter().map(|page| page.first_row_index).collect();
+            assert_eq!(firsts, vec![0, 20_000, 40_000]);
+        }
+        // Rows are intersection-major: page p holds intersections 10,000 p .. 10,000 (p + 1).
+        let Some(ColumnIndexMetaData::INT64(index)) = index.column_index(0) else {
+            return Err("the intersection column index is not INT64".into());
+        };
+        for page in 0..3 {
+            let low = 1000 + 10_000 * page as i64;
+            let high = (low + 9_999).min(1000 + i64::from(count) - 1);
+            assert_eq!(index.min_value(page), Some(&low));
+            assert_eq!(index.max_value(page), Some(&high));
+        }
+        let Some(Statistics::Double(stats)) = metadata.row_group(0).column(2).statistics() else {
+            return Err("no float statistics".into());
+        };
+        assert_eq!(stats.min_opt(), Some(&-0.0));
+        assert_eq!(stats.max_opt(), Some(&(f64::from(2 * count - 1) * 0.5)));
+        let mut row = 0;
+        for batch in builder.build()? {
+            let batch = batch?;
+            let intersection = batch.column(0).as_primitive::<Int64Type>();
+            let hour = batch.column(1).as_string::<i32>();
+            let inflow = batch.column(2).as_primitive::<Float64Type>();
+            for slot in 0..batch.num_rows() {
+                let (i, h) = (chunk.levels[0][row], chunk.levels[1][row]);
+                assert_eq!(intersection.value(slot), 1000 + i64::from(i));
+                assert_eq!(hour.value(slot), ["peak", "off_peak"][h as usize]);
+                assert_eq!(inflow.value(slot), f64::from(2 * i + h) * 0.5);
+                row += 1;
+            }
+        }
+        assert_eq!(row, rows);
+        Ok(())
+    }
+
     #[test]
     fn bad_columns_and_chunks_are_rejected() -> Result<(), ScenarioError> {
         let spec = spec();
@@ -692,10 +825,10 @@ mod tests {
         ));
         let mut writer = ParquetWriter::new(Vec::new(), &spec, columns(), vec![], 1, 1)?;
         let mut chunk = Enumerator::new(spec)?.next_chunk(4)?;
-        chunk.derived[0].clear();
+        chunk.levels[1].clear();
         assert!(matches!(
             writer.write_chunk(chunk),
-            Err(ScenarioError::Data(message)) if message.contains("values of derived column 0")
+            Err(ScenarioError::Data(message)) if message.contains("level ids of dimension 1")
         ));
         Ok(())
     }

@@ -589,6 +589,17 @@ impl Enumerator {
     /// per-row digit computation. Rules, keys and derived values are then evaluated over whole
     /// columns.
     pub fn next_chunk(&mut self, max_rows: usize) -> Result<Chunk, ScenarioError> {
+        self.next_chunk_with(max_rows, true)
+    }
+
+    /// [`Self::next_chunk`], with the derived values only if `derived` (else
+    /// [`Chunk::derived`] holds empty columns: the Parquet writer looks derived values up from
+    /// the levels itself).
+    pub fn next_chunk_with(
+        &mut self,
+        max_rows: usize,
+        derived: bool,
+    ) -> Result<Chunk, ScenarioError> {
         if max_rows == 0 {
             return Err(config("`chunk_rows` must be at least 1"));
         }
@@ -615,7 +626,7 @@ impl Enumerator {
             if kept == 0 {
                 continue;
             }
-            self.append_segment(block_index, segment, kept, &mut chunk)?;
+            self.append_segment(block_index, segment, kept, derived, &mut chunk)?;
         }
         Ok(chunk)
     }
@@ -700,6 +711,7 @@ impl Enumerator {
         block_index: usize,
         segment: Vec<Vec<u32>>,
         rows: usize,
+        derived_values: bool,
         chunk: &mut Chunk,
     ) -> Result<(), ScenarioError> {
         chunk.key.reserve(rows);
@@ -729,7 +741,17 @@ impl Enumerator {
         chunk
             .block
             .extend(std::iter::repeat_n(block_index as u32, rows));
-        for (column, derived) in chunk.derived.iter_mut().zip(&self.derived) {
+        let derived_columns = if derived_values {
+            chunk.derived.len()
+        } else {
+            0
+        };
+        for (column, derived) in chunk
+            .derived
+            .iter_mut()
+            .zip(&self.derived)
+            .take(derived_columns)
+        {
             column.reserve(rows);
             match (derived.dimensions.as_slice(), derived.strides.as_slice()) {
                 ([first], [_]) => column.extend(
