@@ -24,7 +24,7 @@
 use std::sync::Arc;
 
 use ::parquet::basic::{Compression, Encoding, EncodingMask, PageType, Type as PhysicalType};
-use ::parquet::column::page::{CompressedPage, Page, PageWriter};
+use ::parquet::column::page::{CompressedPage, Page, PageWriteSpec, PageWriter};
 use ::parquet::column::writer::ColumnCloseResult;
 use ::parquet::data_type::ByteArray;
 use ::parquet::errors::ParquetError;
@@ -342,6 +342,23 @@ fn float_bound(value: f64, is_max: bool) -> f64 {
     }
 }
 
+/// Compress `body` into the page `page` makes of it and write it (header by the crate).
+fn write_page(
+    writer: &mut SerializedPageWriter<'_, Vec<u8>>,
+    compressor: &mut zstd::bulk::Compressor<'static>,
+    name: &str,
+    body: &[u8],
+    page: impl FnOnce(Bytes) -> Page,
+) -> Result<PageWriteSpec, ScenarioError> {
+    let buf = compressor
+        .compress(body)
+        .map(Bytes::from)
+        .map_err(|error| ScenarioError::Data(format!("column `{name}`: zstd: {error}")))?;
+    writer
+        .write_page(CompressedPage::new(page(buf), body.len()))
+        .map_err(parquet_error)
+}
+
 /// One column chunk of `keys.len()` rows, `table[key]` per row, as the bytes of its pages and
 /// the close result that [`parquet::file::writer::SerializedRowGroupWriter::append_column`]
 /// takes. An out-of-range key is an error naming `name`.
@@ -391,30 +408,20 @@ pub(crate) fn dictionary_chunk(
     } else {
         0
     };
-    let compress = |body: &[u8], compressor: &mut zstd::bulk::Compressor<'static>| {
-        compressor
-            .compress(body)
-            .map(Bytes::from)
-            .map_err(|error| ScenarioError::Data(format!("column `{name}`: zstd: {error}")))
-    };
-
     let mut sink = TrackedWrite::new(Vec::<u8>::new());
     let mut writer = SerializedPageWriter::new(&mut sink);
     let mut dictionary = Vec::new();
     for &entry in &used {
         table.plain(entry as usize, &mut dictionary);
     }
-    let dictionary_spec = writer
-        .write_page(CompressedPage::new(
-            Page::DictionaryPage {
-                buf: compress(&dictionary, compressor)?,
-                num_values: used.len() as u32,
-                encoding: Encoding::PLAIN,
-                is_sorted: false,
-            },
-            dictionary.len(),
-        ))
-        .map_err(parquet_error)?;
+    let dictionary_spec = write_page(&mut writer, compressor, name, &dictionary, |buf| {
+        Page::DictionaryPage {
+            buf,
+            num_values: used.len() as u32,
+            encoding: Encoding::PLAIN,
+            is_sorted: false,
+        }
+    })?;
     let (mut compressed, mut uncompressed) = (
         dictionary_spec.compressed_size as i64,
         dictionary_spec.uncompressed_size as i64,
@@ -470,19 +477,14 @@ pub(crate) fn dictionary_chunk(
         body.extend_from_slice(&levels);
         body.push(width as u8);
         body.extend_from_slice(&values.finish());
-        let spec = writer
-            .write_page(CompressedPage::new(
-                Page::DataPage {
-                    buf: compress(&body, compressor)?,
-                    num_values: page_codes.len() as u32,
-                    encoding: Encoding::RLE_DICTIONARY,
-                    def_level_encoding: Encoding::RLE,
-                    rep_level_encoding: Encoding::RLE,
-                    statistics: None,
-                },
-                body.len(),
-            ))
-            .map_err(parquet_error)?;
+        let spec = write_page(&mut writer, compressor, name, &body, |buf| Page::DataPage {
+            buf,
+            num_values: page_codes.len() as u32,
+            encoding: Encoding::RLE_DICTIONARY,
+            def_level_encoding: Encoding::RLE,
+            rep_level_encoding: Encoding::RLE,
+            statistics: None,
+        })?;
         data_offset.get_or_insert(spec.offset as i64);
         compressed += spec.compressed_size as i64;
         uncompressed += spec.uncompressed_size as i64;
