@@ -16,6 +16,11 @@ Usage::
 
 ``--optimum`` adds the per-vehicle optimum of every human run (:mod:`ecorust.control.optimum`);
 ``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
+``--hour off_peak`` measures the off-peak demand (default peak). ``--safety`` runs SUMO's SSM
+device and adds, per controller and adoption level, the change in conflicts per run, mean
+minimum TTC and mean maximum DRAC against ``human``; every row also has the throughput change
+(Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
+bootstrap interval over intersections) and the upstream waiting time.
 """
 
 from __future__ import annotations
@@ -36,23 +41,30 @@ from ecorust.sumo.compare import rescore
 SUITES = ("neuralmoves", "study", "hbefa4")
 
 
+#: Per-run metrics kept beside the CO2 (``ecorust.sumo.metrics``; the SSM ones with ``--safety``).
+METRICS = ("vehicles_demanded", "vehicles_never_inserted", "backlog_share", "backlog_flagged", "throughput_vph",
+           "upstream_wait_s", "conflicts", "ttc_min_s", "drac_max_mps2")
+
+
 def measure_intersection(intersection: str, seeds: list[int], horizon: int, adoption: list[float], controllers: list[str],
                          idm: str | None, workers: int, suites, ceiling: bool = True,
-                         optimum: bool = False) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
-    base = dataset_scenario("salt-lake-city", intersection, penetration=1.0, horizon_steps=horizon, idm_source=idm)
+                         optimum: bool = False, hour: str = "peak",
+                         safety: bool = False) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+    base = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=1.0, horizon_steps=horizon,
+                            idm_source=idm)
     tasks = [(base, "human", seed) for seed in seeds]
     for level in adoption:
-        scenario = dataset_scenario("salt-lake-city", intersection, penetration=level, horizon_steps=horizon, idm_source=idm)
+        scenario = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=level, horizon_steps=horizon,
+                                    idm_source=idm)
         tasks += [(scenario, controller, seed) for controller in controllers for seed in seeds]
     held = held_green_scenarios(base) if ceiling else []
     first_held = len(tasks)
     tasks += [(variant, "human", seed) for seed in seeds for _, variant in held]
-    results = run_many(tasks, workers=workers, safety=False, score_emissions=False)
+    results = run_many(tasks, workers=workers, safety=safety, score_emissions=False)
     runs = rescore(results[:first_held], suites).with_columns(pl.lit(intersection).alias("intersection"))
     metrics = pl.DataFrame([
         {"scenario_key": result.scenario_key, "controller": result.controller, "seed": result.seed,
-         "failed": result.failed, **{key: result.metrics.get(key) for key in
-                                     ("vehicles_demanded", "vehicles_never_inserted", "backlog_share", "backlog_flagged")}}
+         "failed": result.failed, **{key: _number(result.metrics.get(key)) for key in METRICS}}
         for result in results[:first_held]
     ])
     runs = runs.join(metrics, on=["scenario_key", "controller", "seed"], how="left")
@@ -75,6 +87,10 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
     return runs, (pl.concat(ceilings) if ceilings else pl.DataFrame()), optima_frame
 
 
+def _number(value) -> float | None:  # noqa: ANN001
+    return None if value is None else float(value)
+
+
 def bootstrap_ratio(numerator: dict, denominator: dict, rng: np.random.Generator, draws: int = 2000) -> tuple[float, float, float]:
     """100·(1 − Σ num / Σ den) with a bootstrap over intersections (keys), each with its seeds."""
     keys = sorted(set(numerator) & set(denominator))
@@ -84,6 +100,22 @@ def bootstrap_ratio(numerator: dict, denominator: dict, rng: np.random.Generator
     picks = rng.integers(0, len(keys), size=(draws, len(keys)))
     values = 100.0 * (1.0 - num[picks].sum(axis=1) / den[picks].sum(axis=1))
     return float(point), float(np.percentile(values, 2.5)), float(np.percentile(values, 97.5))
+
+
+def traffic(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator) -> dict[str, float | None]:
+    """Throughput change against ``human`` (%, 95 % bootstrap over intersections), upstream wait, and
+    the SSM measures (means over runs) where the runs have them."""
+    out: dict[str, float | None] = {}
+    if "throughput_vph" in group.columns and group["throughput_vph"].null_count() < group.height:
+        by_key = lambda frame: {key: part.sort("seed")["throughput_vph"].fill_null(0.0).to_numpy()  # noqa: E731
+                                for (key,), part in frame.group_by("intersection")}
+        # bootstrap_ratio gives 100·(1 − Σ group / Σ human); the change is its negative.
+        point, low, high = bootstrap_ratio(by_key(group), by_key(human), rng)
+        out.update(throughput_pct=-point, throughput_low=-high, throughput_high=-low)
+    for column in ("upstream_wait_s", "conflicts", "ttc_min_s", "drac_max_mps2"):
+        if column in group.columns:
+            out[column] = None if group[column].null_count() == group.height else float(group[column].mean())
+    return out
 
 
 def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima: pl.DataFrame | None = None) -> pl.DataFrame:
@@ -98,12 +130,13 @@ def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima
         human_values = by_key(human)
         rows.append({"suite": suite, "controller": "human", "adoption": None, "e_pct": 0.0, "low": None, "high": None,
                      "intersections": len(human_values), "runs": human.height,
-                     "g_per_vehicle": float(human["co2_g_per_vehicle"].mean())})
+                     "g_per_vehicle": float(human["co2_g_per_vehicle"].mean()), **traffic(human, human, rng)})
         for (controller, adoption), group in mine.filter(pl.col("controller") != "human").group_by("controller", "adoption", maintain_order=True):
             values = by_key(group)
             point, low, high = bootstrap_ratio(values, human_values, rng)
             rows.append({"suite": suite, "controller": controller, "adoption": adoption, "e_pct": point, "low": low, "high": high,
-                         "intersections": len(values), "runs": group.height, "g_per_vehicle": float(group["co2_g_per_vehicle"].mean())})
+                         "intersections": len(values), "runs": group.height, "g_per_vehicle": float(group["co2_g_per_vehicle"].mean()),
+                         **traffic(group, human, rng)})
         if ceilings.height:
             ceiling = ceilings.filter(pl.col("suite") == suite)
             free = {key: part["free_g_per_vehicle"].to_numpy() for (key,), part in ceiling.group_by("intersection")}
@@ -138,6 +171,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--suites", default=",".join(SUITES))
     parser.add_argument("--no-ceiling", action="store_true", help="skip the held-green runs")
+    parser.add_argument("--hour", default="peak", choices=("peak", "off_peak"), help="demand hour (default peak)")
+    parser.add_argument("--safety", action="store_true", help="run SUMO's SSM device (conflicts, TTC, DRAC)")
     parser.add_argument("--optimum", action="store_true",
                         help="also the per-vehicle optimum of every human run (ecorust.control.optimum) → optimum.parquet")
     parser.add_argument("--out", type=Path, required=True)
@@ -163,7 +198,7 @@ def main() -> None:
         runs, ceilings, optima = measure_intersection(
             intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",") if x],
             [c for c in args.controllers.split(",") if c], args.idm, args.workers, suites,
-            ceiling=not args.no_ceiling, optimum=args.optimum,
+            ceiling=not args.no_ceiling, optimum=args.optimum, hour=args.hour, safety=args.safety,
         )
         if optima.height:
             all_optima.append(optima)
