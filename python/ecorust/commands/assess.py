@@ -195,8 +195,12 @@ def _assess(args: argparse.Namespace) -> int:
         f"ran {summary['intersections']} intersections × {len(summary.get('hours', []))} hour(s) × "
         f"{len(summary['adoption_curve'])} adoption level(s), {summary['seeds']} seed(s), "
         f"{summary.get('horizon_s', 0):g} s measured, controllers {', '.join(summary['controllers'])}; "
-        f"{summary['simulations']} simulations ({summary['chunks_resumed']} of {summary['chunks']} chunks resumed); "
-        f"estimated {summary['estimated_s'] / 60:.1f} min, actual {(time.perf_counter() - started) / 60:.1f} min"
+        f"{summary['simulations']} simulations"
+        + (f" + {summary['ceiling_simulations']} held-green (ceiling)" if summary.get("ceiling_simulations") else "")
+        + f" ({summary['chunks_resumed']} of {summary['chunks']} chunks resumed); "
+        f"estimated {summary['estimated_s'] / 60:.1f} min"
+        + (" for the whole plan (resumed chunks included)" if summary["chunks_resumed"] else "")
+        + f", actual {(time.perf_counter() - started) / 60:.1f} min"
     )
     headline = max(summary["adoption_curve"], key=lambda row: row["penetration"], default=None)
     if headline is not None:

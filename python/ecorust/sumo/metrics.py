@@ -147,6 +147,10 @@ def _lane_lookup(info: NetworkInfo) -> pl.DataFrame:
     )
 
 
+#: SSM values at or beyond this magnitude are SUMO's "undefined" sentinel, not measurements.
+INVALID_SSM = 1e300
+
+
 def read_ssm(path: Path | None) -> pl.DataFrame:
     """Conflicts of a SUMO SSM output file: ``ego, foe, begin, ttc_time, ttc_s, drac_mps2, pet_s``."""
     schema = {"ego": pl.String, "foe": pl.String, "begin": pl.Float64, "ttc_time": pl.Float64,
@@ -159,9 +163,12 @@ def read_ssm(path: Path | None) -> pl.DataFrame:
             return math.nan
         value = element.get(attribute, "NA")
         try:
-            return float(value)
+            number = float(value)
         except ValueError:
             return math.nan
+        # Undefined measures: "NA", or SUMO's INVALID_DOUBLE (±DBL_MAX) as a number (seen for
+        # PET), which would overflow every mean it enters.
+        return number if math.isfinite(number) and abs(number) < INVALID_SSM else math.nan
 
     rows = []
     for _, element in ET.iterparse(path):
