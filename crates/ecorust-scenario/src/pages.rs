@@ -391,10 +391,12 @@ pub(crate) fn dictionary_chunk(
     codes.clear();
     codes.reserve(rows);
     let mut used: Vec<u32> = Vec::new();
+    let mut null_entry = false;
     for &key in keys {
         let slot = &mut remap[key as usize];
         if *slot == UNSEEN {
             *slot = if table.is_null(key as usize) {
+                null_entry = true;
                 NULL
             } else {
                 used.push(key);
@@ -403,7 +405,7 @@ pub(crate) fn dictionary_chunk(
         }
         codes.push(*slot);
     }
-    let nulls = if used.len() < table.len() && (0..table.len()).any(|entry| table.is_null(entry)) {
+    let nulls = if null_entry {
         codes.iter().filter(|&&code| code == NULL).count()
     } else {
         0
@@ -442,6 +444,13 @@ pub(crate) fn dictionary_chunk(
         let mut values = Hybrid::new(width);
         let mut distinct: Vec<u32> = Vec::new();
         let mut page_nulls = 0usize;
+        // The distinct dictionary entries of the page (for its column-index min/max).
+        let mut see = |code: u32| {
+            if stamp[code as usize] != page as u32 {
+                stamp[code as usize] = page as u32;
+                distinct.push(code);
+            }
+        };
         let changes = page_codes
             .windows(2)
             .filter(|pair| pair[0] != pair[1])
@@ -450,12 +459,7 @@ pub(crate) fn dictionary_chunk(
             // Mostly short runs (fewer than 4 rows on average) and no nulls: bit-pack every row.
             levels.push_run(1, page_codes.len());
             values.push_values(page_codes);
-            for &code in page_codes {
-                if stamp[code as usize] != page as u32 {
-                    stamp[code as usize] = page as u32;
-                    distinct.push(code);
-                }
-            }
+            page_codes.iter().for_each(|&code| see(code));
         } else {
             for (code, length) in runs(page_codes) {
                 if code == NULL {
@@ -465,10 +469,7 @@ pub(crate) fn dictionary_chunk(
                 }
                 levels.push_run(1, length);
                 values.push_run(code, length);
-                if stamp[code as usize] != page as u32 {
-                    stamp[code as usize] = page as u32;
-                    distinct.push(code);
-                }
+                see(code);
             }
         }
         let levels = levels.finish();
