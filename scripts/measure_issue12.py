@@ -17,8 +17,8 @@ Usage::
 ``--optimum`` adds the per-vehicle optimum of every human run (:mod:`ecorust.control.optimum`);
 ``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
 ``--hour off_peak`` measures the off-peak demand (default peak). ``--safety`` runs SUMO's SSM
-device and adds, per controller and adoption level, the change in conflicts per run, mean
-minimum TTC and mean maximum DRAC against ``human``; every row also has the throughput change
+device and adds, per controller and adoption level, the mean conflicts per run, mean minimum
+TTC and mean maximum DRAC (the ``human`` row holds the baseline's); every row also has the throughput change
 (Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
 bootstrap interval over intersections) and the upstream waiting time.
 """
@@ -91,6 +91,11 @@ def _number(value) -> float | None:  # noqa: ANN001
     return None if value is None else float(value)
 
 
+def per_intersection(frame: pl.DataFrame, column: str) -> dict:
+    """The values of ``column`` per intersection, in seed order (the bootstrap's unit)."""
+    return {key: part.sort("seed")[column].to_numpy() for (key,), part in frame.group_by("intersection")}
+
+
 def bootstrap_ratio(numerator: dict, denominator: dict, rng: np.random.Generator, draws: int = 2000) -> tuple[float, float, float]:
     """100·(1 − Σ num / Σ den) with a bootstrap over intersections (keys), each with its seeds."""
     keys = sorted(set(numerator) & set(denominator))
@@ -107,10 +112,10 @@ def traffic(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator) 
     the SSM measures (means over runs) where the runs have them."""
     out: dict[str, float | None] = {}
     if "throughput_vph" in group.columns and group["throughput_vph"].null_count() < group.height:
-        by_key = lambda frame: {key: part.sort("seed")["throughput_vph"].fill_null(0.0).to_numpy()  # noqa: E731
-                                for (key,), part in frame.group_by("intersection")}
+        through = [per_intersection(frame.with_columns(pl.col("throughput_vph").fill_null(0.0)), "throughput_vph")
+                   for frame in (group, human)]
         # bootstrap_ratio gives 100·(1 − Σ group / Σ human); the change is its negative.
-        point, low, high = bootstrap_ratio(by_key(group), by_key(human), rng)
+        point, low, high = bootstrap_ratio(*through, rng)
         out.update(throughput_pct=-point, throughput_low=-high, throughput_high=-low)
     for column in ("upstream_wait_s", "conflicts", "ttc_min_s", "drac_max_mps2"):
         if column in group.columns:
@@ -120,28 +125,27 @@ def traffic(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator) 
 
 def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima: pl.DataFrame | None = None) -> pl.DataFrame:
     rng = np.random.default_rng(seed)
+    # A stream of its own for the throughput intervals, so E's intervals do not depend on them.
+    traffic_rng = np.random.default_rng(seed + 1)
     rows = []
     runs = runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
     for suite in runs["suite"].unique().sort().to_list():
         mine = runs.filter(pl.col("suite") == suite)
         human = mine.filter(pl.col("controller") == "human")
-        by_key = lambda frame: {key: frame.filter(pl.col("intersection") == key).sort("seed")["co2_g_per_vehicle"].to_numpy()  # noqa: E731
-                                for key in frame["intersection"].unique().to_list()}
-        human_values = by_key(human)
+        human_values = per_intersection(human, "co2_g_per_vehicle")
         rows.append({"suite": suite, "controller": "human", "adoption": None, "e_pct": 0.0, "low": None, "high": None,
                      "intersections": len(human_values), "runs": human.height,
-                     "g_per_vehicle": float(human["co2_g_per_vehicle"].mean()), **traffic(human, human, rng)})
+                     "g_per_vehicle": float(human["co2_g_per_vehicle"].mean()), **traffic(human, human, traffic_rng)})
         for (controller, adoption), group in mine.filter(pl.col("controller") != "human").group_by("controller", "adoption", maintain_order=True):
-            values = by_key(group)
+            values = per_intersection(group, "co2_g_per_vehicle")
             point, low, high = bootstrap_ratio(values, human_values, rng)
             rows.append({"suite": suite, "controller": controller, "adoption": adoption, "e_pct": point, "low": low, "high": high,
                          "intersections": len(values), "runs": group.height, "g_per_vehicle": float(group["co2_g_per_vehicle"].mean()),
-                         **traffic(group, human, rng)})
+                         **traffic(group, human, traffic_rng)})
         if ceilings.height:
             ceiling = ceilings.filter(pl.col("suite") == suite)
-            free = {key: part["free_g_per_vehicle"].to_numpy() for (key,), part in ceiling.group_by("intersection")}
-            signal = {key: part["signal_g_per_vehicle"].to_numpy() for (key,), part in ceiling.group_by("intersection")}
-            point, low, high = bootstrap_ratio(free, signal, rng)
+            free = per_intersection(ceiling, "free_g_per_vehicle")
+            point, low, high = bootstrap_ratio(free, per_intersection(ceiling, "signal_g_per_vehicle"), rng)
             rows.append({"suite": suite, "controller": "ceiling (held green)", "adoption": None, "e_pct": point, "low": low,
                          "high": high, "intersections": len(free), "runs": ceiling.height,
                          "g_per_vehicle": float(ceiling["free_g_per_vehicle"].mean())})
