@@ -58,6 +58,7 @@ from ecorust.assess.analyses import (
     top_share_summary,
 )
 from ecorust.assess.ceiling import ceiling_tables, ceiling_tasks
+from ecorust.assess.cost import task_vehicle_steps
 from ecorust.assess.constraints import CONSTRAINT_RULES, TAU, InflowMargin, find_inflow_margin, paired_tests
 from ecorust.assess.effectiveness import DEFAULT_HOUR_WEIGHTS, annual_effectiveness, annual_weights, regional_effectiveness
 from ecorust.assess.outcomes import QUEUE_STATISTICS, Outcomes, build_outcomes, intersection_features
@@ -917,9 +918,10 @@ def make_tasks(
 
 
 def _task_cost_s(profile: Profile, task: SimulationTask) -> float:
+    """The cost model's CPU seconds of ``task``, priced by its expected traffic (:mod:`ecorust.assess.cost`)."""
     return run_cost_s(profile, Run(hour=task.hour, controller=task.controller, penetration=task.penetration,
                                    inflow_increase_pct=task.inflow_increase_pct, replicate=task.replicate,
-                                   score=task.score, safety=task.safety))
+                                   score=task.score, safety=task.safety), task_vehicle_steps(task))
 
 
 def simulate_stage(tasks: Sequence[SimulationTask], folder: Path, options: Options, resume: bool,
@@ -1334,19 +1336,19 @@ def assess_impact(
             f"{uncovered} (intersection, hour, adoption level, learned policy) combinations have no trained "
             "policy for any approach (they would repeat the baseline) and were not simulated."
         )
-    expected_stress = 0
+    gated_stress: list[SimulationTask] = []
     if profile.stress_gate:
         # The estimate assumes every candidate key passes (the upper bound of the stress stage).
-        expected_stress = sum(
-            len(stress_runs(profile, r.hour, r.controller, r.penetration))
-            for runs in nominal_runs.values() for r in runs if r.controller != BASELINE and r.replicate == 0
-        )
+        gated = {
+            i: [s for r in runs if r.controller != BASELINE and r.replicate == 0
+                for s in stress_runs(profile, r.hour, r.controller, r.penetration)]
+            for i, runs in nominal_runs.items()
+        }
+        gated_stress = make_tasks(gated, loaded, approaches, profile, enumerated, options.suites, seed)
+    expected_stress = len(gated_stress)
     held_tasks = ceiling_tasks(tasks, enumerated.headline_conditions) if profile.ceiling else []
-    stress_probe = Run(hour=profile.hours[0], controller="glosa", penetration=1.0, inflow_increase_pct=1.0, replicate=0,
-                       score=False, safety=False)
     estimate_s = (
-        sum(_task_cost_s(profile, t) for t in [*tasks, *held_tasks])
-        + expected_stress * run_cost_s(profile, stress_probe)
+        sum(_task_cost_s(profile, t) for t in [*tasks, *gated_stress, *held_tasks])
     ) / options.workers + FIXED_CPU_S / min(options.workers, 2)
     total_runs = len(tasks) + expected_stress + len(held_tasks)
     log.info("%d simulations on %d worker(s); estimated %.0f s", total_runs, options.workers, estimate_s)

@@ -171,33 +171,53 @@ class Run:
                 f"/r{self.inflow_increase_pct:g}")
 
 
-# CPU seconds of one run of 650 steps (50 warm-up + 600), fitted to the per-kind CPU of a full
-# quick-profile run on the sample city (`bench/assess.py --profile quick`, 24 intersections, 881
-# runs, 2 workers, load ≈ 1–2.5, 2026-12-16, after the lookup-table cache fix; bench/README.md):
-# a model-based controller (SUMO with no Python per step, plus scoring: 0.96 CPU-s for 450
-# steps), a learned policy (observations and inference every step), the SSM safety device
-# (+2.5 CPU-s for 450 steps: 3.47 with it); `plan` costs the model run plus its per-step loop and
-# its plans, in proportion to the controlled share (measured 1.5 CPU-s at 10 % and 3.2 at 100 %
-# for 450 steps); a stress run grows with its inflow factor (0.99 CPU-s at +25 %, unscored); plus
-# the fixed cost of a run (demand, routes, start-up, reading the outputs), and of the job
-# (imports, worker start-up, suites, analysis and report).
-RUN_CPU_S = {"model": 1.1, "learned": 3.5}
+# The cost of a run (CPU seconds) is priced by the traffic it moves (issue 14, 2026-12-17): its
+# vehicle-steps VS (Σ over the measured steps of the vehicles in the network; before a run,
+# `ecorust.assess.cost.expected_vehicle_steps` predicts them from the demand and the signal),
+#
+#     cpu = RUN_CPU_PER_VEHICLE_STEP_S × VS + RUN_CPU_PER_STEP_S × steps
+#           + [SSM device] SAFETY_CPU_PER_VEHICLE_PAIR_STEP_S × VS × VS / horizon steps
+#           + the controller's own per-step work (learned policy, `plan`),
+#
+# SUMO, its FCD output and the scoring scale with the vehicles; SUMO's SSM device compares each
+# vehicle with its neighbours, so it grows with VS × the mean number of vehicles in the network.
+# Fitted (weighted least squares, each job's relative error counted equally) to the 6,524 runs of
+# three jobs measured on 2 cores on 2026-12-17: `ecorust assess` quick profile on the sample city
+# (881 runs) and on the 40 embedded Salt Lake City intersections (1,478), and `--profile full
+# --controller glosa` on the same 40 (3,565 runs of 1,550 steps, held-green ceiling runs included).
+# With the predicted VS each job's total worker CPU is reproduced within 7 % (sample 1.03, SLC
+# 0.94, full 1.07 measured / modelled); run by run the model is rougher (bench/README.md).
+RUN_CPU_PER_VEHICLE_STEP_S = 1.0e-5
+RUN_CPU_PER_STEP_S = 2.1e-4
+SAFETY_CPU_PER_VEHICLE_PAIR_STEP_S = 3.9e-7
+DEFAULT_VEHICLES = 50.0
+"""Mean vehicles in the network assumed where a run's own load is not known (both quick jobs: 44–62)."""
+LEARNED_CPU_PER_STEP_S = 3.7e-3
+"""A learned policy's observations and inference every step (2.4 CPU-s per 650 steps, fitted on
+the sample city's quick profile, 2026-12-16)."""
 PLAN_CPU_S = (0.8, 2.8)
 """``plan``: CPU seconds per 650 steps on top of a model-based run, ``a + b × penetration``."""
-SAFETY_CPU_S = 3.65
-START_CPU_S = 0.2
 FIXED_CPU_S = 30.0
 """Start-up of the job: imports, worker processes, loading the suites, analysis and report."""
 
 
-def run_cost_s(profile: Profile, run: Run) -> float:
-    """Estimated CPU seconds of one planned run (for the budget and the printed estimate)."""
-    scale = (profile.warmup_steps + profile.horizon_steps) / 650
-    kind = "learned" if run.controller.startswith("policy") else "model"
-    cost = RUN_CPU_S[kind] + (SAFETY_CPU_S if run.safety else 0.0)
+def run_cost_s(profile: Profile, run: Run, vehicle_steps: float | None = None) -> float:
+    """Estimated CPU seconds of one planned run (for the budget and the printed estimate).
+
+    ``vehicle_steps``: the run's expected vehicle-steps (:func:`ecorust.assess.cost.task_vehicle_steps`);
+    ``None`` assumes :data:`DEFAULT_VEHICLES` in the network (scaled by the raised inflow).
+    """
+    steps = profile.warmup_steps + profile.horizon_steps
+    if vehicle_steps is None:
+        vehicle_steps = DEFAULT_VEHICLES * profile.horizon_steps * (1 + run.inflow_increase_pct / 100)
+    cost = RUN_CPU_PER_VEHICLE_STEP_S * vehicle_steps + RUN_CPU_PER_STEP_S * steps
+    if run.safety:
+        cost += SAFETY_CPU_PER_VEHICLE_PAIR_STEP_S * vehicle_steps * vehicle_steps / max(profile.horizon_steps, 1)
+    if run.controller.startswith("policy"):
+        cost += LEARNED_CPU_PER_STEP_S * steps
     if run.controller == "plan" or run.controller.startswith("plan:"):
-        cost += PLAN_CPU_S[0] + PLAN_CPU_S[1] * run.penetration
-    return START_CPU_S + scale * cost * (1 + run.inflow_increase_pct / 100)
+        cost += (PLAN_CPU_S[0] + PLAN_CPU_S[1] * run.penetration) * steps / 650
+    return cost
 
 
 def pick_intersections(ids: list, count: int | None) -> list:

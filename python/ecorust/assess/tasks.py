@@ -130,38 +130,49 @@ def _own_lookup_tables(task: SimulationTask) -> None:
     _LUT_OWNER[:] = [owner]
 
 
-def _scenario_of(task: SimulationTask):
-    approaches = pl.DataFrame([dict(row) for row in task.approaches], infer_schema_length=None)
-    hour = conventions.hour_name(task.hour)
+def scenario_of(*, approaches: tuple, intersection_dir: str | None, hour: str, penetration: float, key: str,
+                warmup_steps: int, horizon_steps: int, idm: str | None = None, inflow_increase_pct: float = 0.0,
+                held_group: tuple[str, ...] | None = None):
+    """The :class:`~ecorust.sumo.Scenario` a run simulates (also priced by :mod:`ecorust.assess.cost`)."""
+    frame = pl.DataFrame([dict(row) for row in approaches], infer_schema_length=None)
     settings = {
-        "hour": hour,
-        "penetration": 0.0 if task.controller == BASELINE else task.penetration,
-        "key": task.run_id,
-        "warmup_steps": task.warmup_steps,
-        "horizon_steps": task.horizon_steps,
+        "hour": conventions.hour_name(hour),
+        "penetration": penetration,
+        "key": key,
+        "warmup_steps": warmup_steps,
+        "horizon_steps": horizon_steps,
     }
-    if task.intersection_dir is not None:
+    if intersection_dir is not None:
         from ecorust.sumo.scenario import load_intersection
 
-        scenario = load_intersection(task.intersection_dir, approaches, **settings)
+        scenario = load_intersection(intersection_dir, frame, **settings)
     else:
         from ecorust.sumo.scenario import scenario_from_approaches
 
-        scenario = scenario_from_approaches(approaches, **settings)
-    if task.idm is not None:
-        scenario = replace(scenario, idm_source=task.idm)
-    if task.inflow_increase_pct:
-        scenario = replace(scenario.with_inflow_scaled(1 + task.inflow_increase_pct / 100), key=task.run_id)
-    if task.held_group is not None:
+        scenario = scenario_from_approaches(frame, **settings)
+    if idm is not None:
+        scenario = replace(scenario, idm_source=idm)
+    if inflow_increase_pct:
+        scenario = replace(scenario.with_inflow_scaled(1 + inflow_increase_pct / 100), key=key)
+    if held_group is not None:
         from ecorust.exceptions import ConfigError
         from ecorust.sumo.ceiling import held_green_scenarios
 
         variants = {tuple(group): variant for group, variant in held_green_scenarios(scenario)}
-        if tuple(task.held_group) not in variants:
-            raise ConfigError(f"run `{task.run_id}`: no signal group of legs {', '.join(task.held_group)} "
+        if tuple(held_group) not in variants:
+            raise ConfigError(f"run `{key}`: no signal group of legs {', '.join(held_group)} "
                               f"(groups: {'; '.join(' '.join(g) for g in variants)})")
-        scenario = replace(variants[tuple(task.held_group)], key=task.run_id)
+        scenario = replace(variants[tuple(held_group)], key=key)
     return scenario
+
+
+def _scenario_of(task: SimulationTask):
+    return scenario_of(
+        approaches=task.approaches, intersection_dir=task.intersection_dir, hour=task.hour,
+        penetration=0.0 if task.controller == BASELINE else task.penetration, key=task.run_id,
+        warmup_steps=task.warmup_steps, horizon_steps=task.horizon_steps, idm=task.idm,
+        inflow_increase_pct=task.inflow_increase_pct, held_group=task.held_group,
+    )
 
 
 def held_groups(task: SimulationTask) -> list[tuple[str, ...]]:
