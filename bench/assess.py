@@ -83,15 +83,16 @@ def run_once(args, index: int) -> dict:
             hour=row["hour"], controller=row["controller"], penetration=row["penetration"],
             inflow_increase_pct=row["inflow_increase_pct"], replicate=0, score=True,
             safety=bool(row["safety_recorded"]),
-        ), row["vehicle_steps"])
+        ), row.get("vehicle_steps_expected"))
         for row in runs.select("hour", "controller", "penetration", "inflow_increase_pct", "safety_recorded",
-                               "vehicle_steps").iter_rows(named=True)
+                               pl.col("vehicle_steps_expected") if "vehicle_steps_expected" in runs.columns
+                               else pl.lit(None, dtype=pl.Float64).alias("vehicle_steps_expected")).iter_rows(named=True)
     ]
     per_kind = runs.with_columns(kind=_kind(), modelled=pl.Series(modelled, dtype=pl.Float64)).group_by("kind").agg(
         runs=pl.len(), cpu_s=pl.col("cpu_s").mean(), sumo_s=pl.col("simulate_s").mean(), score_s=pl.col("score_s").mean(),
         model=pl.col("modelled").mean(),
     ).sort("kind")
-    # The cost model priced with each run's measured vehicle-steps (the printed estimate predicts them).
+    # The cost model of each run as the printed estimate priced it (its predicted vehicle-steps).
     print(f"{'run kind':<16}{'runs':>6}{'CPU s/run':>11}{'cost model':>12}")
     for row in per_kind.iter_rows(named=True):
         print(f"{row['kind']:<16}{row['runs']:>6}{row['cpu_s']:>11.2f}{row['model']:>12.2f}")
