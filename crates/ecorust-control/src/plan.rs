@@ -34,7 +34,6 @@ const INF: f64 = f64::INFINITY;
 /// Most time bins per layer of the timed DP ([`timed`]).
 const MAX_TIME_BINS: f64 = 48.0;
 
-
 /// CO2 rates (g/s) of one vehicle model at one emission condition on a regular (speed, accel)
 /// grid: row-major `values[speed_index * accels + accel_index]`; bilinear in between, clamped
 /// at the edges.
@@ -109,7 +108,11 @@ impl RateTable {
                 }
             }
         }
-        if low.is_finite() { low } else { 0.0 }
+        if low.is_finite() {
+            low
+        } else {
+            0.0
+        }
     }
 
     /// Largest rate of the table (scales the bisection bracket).
@@ -189,7 +192,9 @@ impl PlanSettings {
         if ok {
             Ok(())
         } else {
-            Err(ControlError::Config(format!("invalid plan settings: {self:?}")))
+            Err(ControlError::Config(format!(
+                "invalid plan settings: {self:?}"
+            )))
         }
     }
 }
@@ -253,7 +258,13 @@ pub struct Plan {
 impl Plan {
     /// Acceleration (m/s²) at `distance_m` before the stop line, speed `speed_mps`, `elapsed_s`
     /// after planning: the stage's acceleration plus `(planned − actual speed) / tau`.
-    pub fn command(&self, distance_m: f64, speed_mps: f64, elapsed_s: f64, settings: &PlanSettings) -> f64 {
+    pub fn command(
+        &self,
+        distance_m: f64,
+        speed_mps: f64,
+        elapsed_s: f64,
+        settings: &PlanSettings,
+    ) -> f64 {
         let n = self.distance_m.len();
         let limit = self.speed_mps.last().copied().unwrap_or(speed_mps);
         let clampa = |a: f64| a.clamp(settings.accel_min, settings.accel_max);
@@ -290,7 +301,11 @@ impl Plan {
         }
         let length = self.distance_m[k] - self.distance_m[k + 1];
         let (v0, v1) = (self.speed_mps[k], self.speed_mps[k + 1]);
-        let a = if length > 0.0 { (v1 * v1 - v0 * v0) / (2.0 * length) } else { 0.0 };
+        let a = if length > 0.0 {
+            (v1 * v1 - v0 * v0) / (2.0 * length)
+        } else {
+            0.0
+        };
         let along = (self.distance_m[k] - distance_m).clamp(0.0, length);
         Some((a, (v0 * v0 + 2.0 * a * along).max(0.0).sqrt()))
     }
@@ -301,15 +316,32 @@ impl Plan {
 /// than `hold_s`; the arrival window (in absolute time) and the release from a stop moved by
 /// less than `time_step_s`; the place to stop by less than a metre; the speed cap at the line by
 /// less than one speed step; and the vehicle is within one speed step of its planned speed.
-pub fn plan_holds(plan: &Plan, old: &PlanInput, made_s: f64, new: &PlanInput, now_s: f64, s: &PlanSettings) -> bool {
-    let close = |a: f64, b: f64, tolerance: f64| (a.is_infinite() && b.is_infinite() && a == b) || (a - b).abs() <= tolerance;
+pub fn plan_holds(
+    plan: &Plan,
+    old: &PlanInput,
+    made_s: f64,
+    new: &PlanInput,
+    now_s: f64,
+    s: &PlanSettings,
+) -> bool {
+    let close = |a: f64, b: f64, tolerance: f64| {
+        (a.is_infinite() && b.is_infinite() && a == b) || (a - b).abs() <= tolerance
+    };
     now_s - made_s < s.hold_s
         && old.table == new.table
-        && close(old.earliest_s + made_s, new.earliest_s + now_s, s.time_step_s)
+        && close(
+            old.earliest_s + made_s,
+            new.earliest_s + now_s,
+            s.time_step_s,
+        )
         && close(old.latest_s + made_s, new.latest_s + now_s, s.time_step_s)
         && close(old.release_s + made_s, new.release_s + now_s, s.time_step_s)
         && close(old.stop_distance_m, new.stop_distance_m, 1.0)
-        && close(old.arrival_speed_cap_mps, new.arrival_speed_cap_mps, s.speed_step)
+        && close(
+            old.arrival_speed_cap_mps,
+            new.arrival_speed_cap_mps,
+            s.speed_step,
+        )
         && close(plan.speed_at(new.distance_m), new.speed_mps, s.speed_step)
 }
 
@@ -321,7 +353,13 @@ struct Stage {
     range: Vec<(usize, usize)>,
 }
 
-fn transition(table: &RateTable, va: f64, vb: f64, ds: f64, s: &PlanSettings) -> Option<(f64, f64)> {
+fn transition(
+    table: &RateTable,
+    va: f64,
+    vb: f64,
+    ds: f64,
+    s: &PlanSettings,
+) -> Option<(f64, f64)> {
     if va + vb <= 1e-9 {
         return None;
     }
@@ -330,7 +368,8 @@ fn transition(table: &RateTable, va: f64, vb: f64, ds: f64, s: &PlanSettings) ->
         return None;
     }
     let dt = 2.0 * ds / (va + vb);
-    let co2 = dt * (table.rate(va, a) + 4.0 * table.rate(0.5 * (va + vb), a) + table.rate(vb, a)) / 6.0;
+    let co2 =
+        dt * (table.rate(va, a) + 4.0 * table.rate(0.5 * (va + vb), a) + table.rate(vb, a)) / 6.0;
     Some((co2, dt))
 }
 
@@ -359,8 +398,16 @@ fn stage(table: &RateTable, grid: &[f64], ds: f64, s: &PlanSettings) -> Stage {
 }
 
 /// Row of transitions from an off-grid speed `v0`.
-fn first_row(table: &RateTable, grid: &[f64], v0: f64, ds: f64, s: &PlanSettings) -> Vec<Option<(f64, f64)>> {
-    grid.iter().map(|&vb| transition(table, v0, vb, ds, s)).collect()
+fn first_row(
+    table: &RateTable,
+    grid: &[f64],
+    v0: f64,
+    ds: f64,
+    s: &PlanSettings,
+) -> Vec<Option<(f64, f64)>> {
+    grid.iter()
+        .map(|&vb| transition(table, v0, vb, ds, s))
+        .collect()
 }
 
 /// Solution of one DP pass: grid indices of nodes 1..=stages, and its totals.
@@ -462,7 +509,8 @@ fn timed(
     // moving vehicle (`floor`, g/s), and ends with a departure of at least `min_departure` g.
     let (bound, lower, floor, min_departure) = prune.unwrap_or((INF, &[], 0.0, 0.0));
     let hopeless = |layer: usize, b: usize, c: f64, t: f64| {
-        bound.is_finite() && c + lower[layer * n + b].max(floor * (earliest - t) + min_departure) >= bound
+        bound.is_finite()
+            && c + lower[layer * n + b].max(floor * (earliest - t) + min_departure) >= bound
     };
     // Bins of `time_step_s`, widened for far-off windows so that a layer has at most
     // `MAX_TIME_BINS` (a crossing 100 s away is planned to 2.5 s; re-planning refines it as the
@@ -473,9 +521,17 @@ fn timed(
     // Feasible time bins of node i (1..=stages): no earlier than at the speed limit all the
     // way, no later than leaves the rest at the speed limit before `latest`.
     let remaining = |node: usize| (stages - node) as f64 * ds / limit;
-    let low: Vec<usize> = (1..=stages).map(|i| ((i as f64 * ds / limit) / step).floor() as usize).collect();
-    let high: Vec<usize> = (1..=stages).map(|i| ((latest - remaining(i)).max(0.0) / step).floor() as usize + 1).collect();
-    let width: Vec<usize> = low.iter().zip(&high).map(|(l, h)| h.saturating_sub(*l).max(1)).collect();
+    let low: Vec<usize> = (1..=stages)
+        .map(|i| ((i as f64 * ds / limit) / step).floor() as usize)
+        .collect();
+    let high: Vec<usize> = (1..=stages)
+        .map(|i| ((latest - remaining(i)).max(0.0) / step).floor() as usize + 1)
+        .collect();
+    let width: Vec<usize> = low
+        .iter()
+        .zip(&high)
+        .map(|(l, h)| h.saturating_sub(*l).max(1))
+        .collect();
     let mut offset = vec![0usize; stages + 1];
     for i in 0..stages {
         offset[i + 1] = offset[i] + n * width[i];
@@ -568,7 +624,11 @@ fn timed(
             at = back[at] as usize;
         }
     }
-    Some(Path { nodes, time: arrival, co2 })
+    Some(Path {
+        nodes,
+        time: arrival,
+        co2,
+    })
 }
 
 /// Lower bounds of the CO2 from each (layer, speed) of the approach DP to the end of the
@@ -606,7 +666,8 @@ struct Departure {
 fn departure(table: &RateTable, grid: &[f64], s: &PlanSettings) -> Departure {
     let n = grid.len();
     let top = grid[n - 1];
-    let length = (top * top / (2.0 * s.departure_accel)).max(s.min_stage_m * s.departure_stages as f64);
+    let length =
+        (top * top / (2.0 * s.departure_accel)).max(s.min_stage_m * s.departure_stages as f64);
     let ds = length / s.departure_stages as f64;
     let st = stage(table, grid, ds, s);
     let mut next = vec![INF; n];
@@ -630,7 +691,14 @@ fn departure(table: &RateTable, grid: &[f64], s: &PlanSettings) -> Departure {
         }
         std::mem::swap(&mut next, &mut current);
     }
-    let mut dep = Departure { value: next, co2: Vec::new(), choice, st, ds, stages: s.departure_stages };
+    let mut dep = Departure {
+        value: next,
+        co2: Vec::new(),
+        choice,
+        st,
+        ds,
+        stages: s.departure_stages,
+    };
     dep.co2 = (0..n).map(|a| dep.trace(a).1).collect();
     dep
 }
@@ -657,41 +725,80 @@ impl Departure {
 
 fn speed_grid(limit: f64, step: f64) -> Vec<f64> {
     let count = ((limit / step).round() as usize).max(2);
-    (0..=count).map(|j| limit * j as f64 / count as f64).collect()
+    (0..=count)
+        .map(|j| limit * j as f64 / count as f64)
+        .collect()
 }
 
 /// Plan one vehicle (see the module documentation).
-pub fn plan_vehicle(input: &PlanInput, tables: &[RateTable], s: &PlanSettings) -> Result<Plan, ControlError> {
+pub fn plan_vehicle(
+    input: &PlanInput,
+    tables: &[RateTable],
+    s: &PlanSettings,
+) -> Result<Plan, ControlError> {
     let table = checked_table(input, tables)?;
     let dep = departure(table, &speed_grid(input.speed_limit_mps, s.speed_step), s);
     plan_with(input, table, &dep, s)
 }
 
 /// The input's rate table, after checking the input's values.
-fn checked_table<'a>(input: &PlanInput, tables: &'a [RateTable]) -> Result<&'a RateTable, ControlError> {
+fn checked_table<'a>(
+    input: &PlanInput,
+    tables: &'a [RateTable],
+) -> Result<&'a RateTable, ControlError> {
     let table = tables.get(input.table).ok_or_else(|| {
-        ControlError::Unknown(format!("rate table {} does not exist ({} tables)", input.table, tables.len()))
+        ControlError::Unknown(format!(
+            "rate table {} does not exist ({} tables)",
+            input.table,
+            tables.len()
+        ))
     })?;
-    let finite = [input.distance_m, input.speed_mps, input.speed_limit_mps, input.earliest_s, input.stop_distance_m, input.release_s];
-    if finite.iter().any(|v| !v.is_finite()) || input.speed_limit_mps <= 0.0 || input.distance_m < 0.0 {
-        return Err(ControlError::Data(format!("plan input has a non-finite or negative value: {input:?}")));
+    let finite = [
+        input.distance_m,
+        input.speed_mps,
+        input.speed_limit_mps,
+        input.earliest_s,
+        input.stop_distance_m,
+        input.release_s,
+    ];
+    if finite.iter().any(|v| !v.is_finite())
+        || input.speed_limit_mps <= 0.0
+        || input.distance_m < 0.0
+    {
+        return Err(ControlError::Data(format!(
+            "plan input has a non-finite or negative value: {input:?}"
+        )));
     }
     Ok(table)
 }
 
 /// [`plan_vehicle`] with the departure of its (table, speed limit) computed once.
-fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSettings) -> Result<Plan, ControlError> {
+fn plan_with(
+    input: &PlanInput,
+    table: &RateTable,
+    dep: &Departure,
+    s: &PlanSettings,
+) -> Result<Plan, ControlError> {
     let limit = input.speed_limit_mps;
     let grid = speed_grid(limit, s.speed_step);
     let n = grid.len();
     let v0 = input.speed_mps.clamp(0.0, limit);
-    let line_nodes = |ds: f64, stages: usize, start: f64| -> Vec<f64> { (0..=stages).map(|i| start - ds * i as f64).collect() };
+    let line_nodes = |ds: f64, stages: usize, start: f64| -> Vec<f64> {
+        (0..=stages).map(|i| start - ds * i as f64).collect()
+    };
     // A stage must be long enough to change speed by one grid step at the top speed within the
     // acceleration bounds (else the grid locks the speed): Δs ≥ v·Δv / a.
     let dv = grid[1] - grid[0];
-    let min_stage = s.min_stage_m.max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
-    let s = &PlanSettings { min_stage_m: min_stage, ..s.clone() };
-    let stages_for = |distance: f64| -> usize { ((distance / s.min_stage_m).floor() as usize).clamp(1, s.stages) };
+    let min_stage = s
+        .min_stage_m
+        .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
+    let s = &PlanSettings {
+        min_stage_m: min_stage,
+        ..s.clone()
+    };
+    let stages_for = |distance: f64| -> usize {
+        ((distance / s.min_stage_m).floor() as usize).clamp(1, s.stages)
+    };
     let mut buffers = (Vec::new(), Vec::new(), Vec::new());
     let idle = table.rate(0.0, 0.0);
 
@@ -704,7 +811,16 @@ fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSett
         speeds.extend(nodes.iter().map(|&b| grid[b]));
         let mut distance = line;
         distance.truncate(speeds.len());
-        return Ok(Plan { kind: PlanKind::Free, distance_m: distance, speed_mps: speeds, stop_node: None, release_s: 0.0, arrival_s: 0.0, co2_g: co2, lambda: s.time_value_g_per_s });
+        return Ok(Plan {
+            kind: PlanKind::Free,
+            distance_m: distance,
+            speed_mps: speeds,
+            stop_node: None,
+            release_s: 0.0,
+            arrival_s: 0.0,
+            co2_g: co2,
+            lambda: s.time_value_g_per_s,
+        });
     }
 
     // Glide: approach DP, terminal = departure value, arrival speed capped. First without a
@@ -715,7 +831,15 @@ fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSett
     let st = stage(table, &grid, ds, s);
     let first = first_row(table, &grid, v0, ds, s);
     let cap = input.arrival_speed_cap_mps.max(grid[1]);
-    let terminal: Vec<f64> = (0..n).map(|b| if grid[b] <= cap + 1e-9 { dep.value[b] } else { INF }).collect();
+    let terminal: Vec<f64> = (0..n)
+        .map(|b| {
+            if grid[b] <= cap + 1e-9 {
+                dep.value[b]
+            } else {
+                INF
+            }
+        })
+        .collect();
     let base_lambda = s.time_value_g_per_s;
     let mut glide: Option<(Path, f64, PlanKind)> = None;
     if let Some(base) = solve(&first, &st, stages, &terminal, base_lambda, &mut buffers) {
@@ -728,16 +852,53 @@ fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSett
     let mut stop_first: Option<Option<Plan>> = None;
     if glide.is_none() {
         let latest = input.latest_s.min(input.earliest_s + s.slack_s);
-        let stop = if s.allow_stop { stop_profile(input, table, &grid, dep, s, v0, idle, &mut buffers) } else { None };
+        let stop = if s.allow_stop {
+            stop_profile(input, table, &grid, dep, s, v0, idle, &mut buffers)
+        } else {
+            None
+        };
         let bound = stop.as_ref().map(|p| p.co2_g).filter(|c| c.is_finite());
         let lower = bound.map(|_| {
-            let capped: Vec<f64> = (0..n).map(|b| if terminal[b].is_finite() { dep.co2[b] } else { INF }).collect();
+            let capped: Vec<f64> = (0..n)
+                .map(|b| {
+                    if terminal[b].is_finite() {
+                        dep.co2[b]
+                    } else {
+                        INF
+                    }
+                })
+                .collect();
             co2_lower_bounds(&st, stages, &capped)
         });
         let moving = table.min_rate(s.accel_min, s.accel_max);
-        let min_departure = (0..n).filter(|&b| terminal[b].is_finite()).map(|b| dep.co2[b]).fold(INF, f64::min);
-        let prune = bound.zip(lower.as_deref()).map(|(b, l)| (b, l, moving, if min_departure.is_finite() { min_departure } else { 0.0 }));
-        if let Some(path) = timed(&first, &st, stages, ds, &terminal, input.earliest_s, latest, limit, s, prune) {
+        let min_departure = (0..n)
+            .filter(|&b| terminal[b].is_finite())
+            .map(|b| dep.co2[b])
+            .fold(INF, f64::min);
+        let prune = bound.zip(lower.as_deref()).map(|(b, l)| {
+            (
+                b,
+                l,
+                moving,
+                if min_departure.is_finite() {
+                    min_departure
+                } else {
+                    0.0
+                },
+            )
+        });
+        if let Some(path) = timed(
+            &first,
+            &st,
+            stages,
+            ds,
+            &terminal,
+            input.earliest_s,
+            latest,
+            limit,
+            s,
+            prune,
+        ) {
             glide = Some((path, base_lambda, PlanKind::Glide));
         }
         stop_first = Some(stop);
@@ -750,7 +911,16 @@ fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSett
         let mut distance = line_nodes(ds, stages, input.distance_m);
         distance.extend((1..=after.len()).map(|i| -dep.ds * i as f64));
         speeds.extend(after.iter().map(|&b| grid[b]));
-        Plan { kind, distance_m: distance, speed_mps: speeds, stop_node: None, release_s: 0.0, arrival_s: path.time, co2_g: path.co2 + dep_co2, lambda }
+        Plan {
+            kind,
+            distance_m: distance,
+            speed_mps: speeds,
+            stop_node: None,
+            release_s: 0.0,
+            arrival_s: path.time,
+            co2_g: path.co2 + dep_co2,
+            lambda,
+        }
     });
     if let Some(plan) = &glide_plan {
         if plan.kind == PlanKind::Free || !s.allow_stop {
@@ -761,7 +931,9 @@ fn plan_with(input: &PlanInput, table: &RateTable, dep: &Departure, s: &PlanSett
     // Stop: come to rest at the queue tail, wait, start again, depart.
     let stop_plan = match stop_first {
         Some(stop) if s.allow_stop => stop,
-        _ if s.allow_stop || glide_plan.is_none() => stop_profile(input, table, &grid, dep, s, v0, idle, &mut buffers),
+        _ if s.allow_stop || glide_plan.is_none() => {
+            stop_profile(input, table, &grid, dep, s, v0, idle, &mut buffers)
+        }
         _ => None,
     };
     if std::env::var_os("ECORUST_PLAN_DEBUG").is_some() {
@@ -818,7 +990,10 @@ fn stop_profile(
         // Waiting costs idle, so time spent approaching the stop saves idle: λ = −idle.
         let path = solve(&first, &st, stages, &terminal, -idle, buffers);
         if std::env::var_os("ECORUST_PLAN_DEBUG").is_some() {
-            eprintln!("stop approach {stages} {ds} {:?}", path.as_ref().map(|p| (p.time, p.co2)));
+            eprintln!(
+                "stop approach {stages} {ds} {:?}",
+                path.as_ref().map(|p| (p.time, p.co2))
+            );
         }
         let path = path?;
         co2 += path.co2;
@@ -846,7 +1021,14 @@ fn stop_profile(
         let ds = gap / stages as f64;
         let st = stage(table, grid, ds, s);
         let first = first_row(table, grid, 0.0, ds, s);
-        let path = solve(&first, &st, stages, &dep.value, s.time_value_g_per_s, buffers)?;
+        let path = solve(
+            &first,
+            &st,
+            stages,
+            &dep.value,
+            s.time_value_g_per_s,
+            buffers,
+        )?;
         restart_co2 = path.co2;
         restart_time = path.time;
         for (i, &b) in path.nodes.iter().enumerate() {
@@ -861,7 +1043,9 @@ fn stop_profile(
         }
     }
     // Wait until released, and never cross before the window opens.
-    let wait = (input.release_s - t_stop).max(input.earliest_s - t_stop - restart_time).max(0.0);
+    let wait = (input.release_s - t_stop)
+        .max(input.earliest_s - t_stop - restart_time)
+        .max(0.0);
     co2 += wait * idle + restart_co2;
     time = t_stop + wait + restart_time;
     distance.extend(restart_d);
@@ -900,18 +1084,33 @@ fn stop_profile(
 }
 
 /// Plan many vehicles in parallel (rayon); results in input order.
-pub fn plan_all(inputs: &[PlanInput], tables: &[RateTable], s: &PlanSettings) -> Vec<Result<Plan, ControlError>> {
+pub fn plan_all(
+    inputs: &[PlanInput],
+    tables: &[RateTable],
+    s: &PlanSettings,
+) -> Vec<Result<Plan, ControlError>> {
     // Departures depend only on the (rate table, speed limit): one per pair, shared.
     let mut keys: Vec<(usize, u64)> = inputs
         .iter()
-        .filter(|i| i.table < tables.len() && i.speed_limit_mps.is_finite() && i.speed_limit_mps > 0.0)
+        .filter(|i| {
+            i.table < tables.len() && i.speed_limit_mps.is_finite() && i.speed_limit_mps > 0.0
+        })
         .map(|i| (i.table, i.speed_limit_mps.to_bits()))
         .collect();
     keys.sort_unstable();
     keys.dedup();
     let departures: std::collections::HashMap<(usize, u64), Departure> = keys
         .par_iter()
-        .map(|&(t, limit)| ((t, limit), departure(&tables[t], &speed_grid(f64::from_bits(limit), s.speed_step), s)))
+        .map(|&(t, limit)| {
+            (
+                (t, limit),
+                departure(
+                    &tables[t],
+                    &speed_grid(f64::from_bits(limit), s.speed_step),
+                    s,
+                ),
+            )
+        })
         .collect();
     inputs
         .par_iter()
@@ -949,7 +1148,16 @@ pub struct QueueSettings {
 
 impl Default for QueueSettings {
     fn default() -> Self {
-        Self { saturation_headway_s: 2.8, startup_s: 4.0, human_accel: 1.5, spacing_m: 7.5, standing_mps: 0.5, green_margin_s: 1.0, ego_lead_s: 1.0, moving_headway_s: 1.5 }
+        Self {
+            saturation_headway_s: 2.8,
+            startup_s: 4.0,
+            human_accel: 1.5,
+            spacing_m: 7.5,
+            standing_mps: 0.5,
+            green_margin_s: 1.0,
+            ego_lead_s: 1.0,
+            moving_headway_s: 1.5,
+        }
     }
 }
 
@@ -998,7 +1206,11 @@ pub fn arrival(
     s: &PlanSettings,
 ) -> PlanInput {
     let limit = speed_limit_mps.max(0.1);
-    let mut sorted: Vec<Ahead> = ahead.iter().copied().filter(|v| v.distance_m < distance_m).collect();
+    let mut sorted: Vec<Ahead> = ahead
+        .iter()
+        .copied()
+        .filter(|v| v.distance_m < distance_m)
+        .collect();
     sorted.sort_by(|a, b| a.distance_m.total_cmp(&b.distance_m));
     let mut t_prev = -INF;
     let mut v_prev = limit;
@@ -1008,9 +1220,14 @@ pub fn arrival(
     let last_window = windows.len();
     for vehicle in &sorted {
         let t_kin = kinematic_time(vehicle.distance_m, vehicle.speed_mps, limit, q.human_accel);
-        let headway = if prev_waited { q.saturation_headway_s } else { q.moving_headway_s };
+        let headway = if prev_waited {
+            q.saturation_headway_s
+        } else {
+            q.moving_headway_s
+        };
         let t_min = t_kin.max(t_prev + headway);
-        let (t, w) = place(t_min, windows, q.startup_s, 0.0).unwrap_or((t_min.max(windows.last().map_or(0.0, |w| w.1)), last_window));
+        let (t, w) = place(t_min, windows, q.startup_s, 0.0)
+            .unwrap_or((t_min.max(windows.last().map_or(0.0, |w| w.1)), last_window));
         if w != window_prev {
             waiting = 0;
         }
@@ -1021,20 +1238,34 @@ pub fn arrival(
             waiting += 1;
             (2.0 * q.human_accel * x).sqrt().min(limit)
         } else {
-            (vehicle.speed_mps.powi(2) + 2.0 * q.human_accel * vehicle.distance_m).sqrt().min(limit)
+            (vehicle.speed_mps.powi(2) + 2.0 * q.human_accel * vehicle.distance_m)
+                .sqrt()
+                .min(limit)
         };
         t_prev = t;
         window_prev = w;
     }
     let t_kin = kinematic_time(distance_m, speed_mps, limit, s.accel_max);
-    let headway = if prev_waited { q.saturation_headway_s } else { q.moving_headway_s };
+    let headway = if prev_waited {
+        q.saturation_headway_s
+    } else {
+        q.moving_headway_s
+    };
     let t_min = t_kin.max(t_prev + headway);
     let (earliest, w, latest) = match place(t_min, windows, q.ego_lead_s, q.green_margin_s) {
         Some((t, w)) => (t, w, windows[w].1 - q.green_margin_s),
-        None => (t_min.max(windows.last().map_or(0.0, |w| w.1)), last_window, INF),
+        None => (
+            t_min.max(windows.last().map_or(0.0, |w| w.1)),
+            last_window,
+            INF,
+        ),
     };
     let same = w == window_prev;
-    let cap = if same && t_prev.is_finite() { (v_prev + q.human_accel * q.saturation_headway_s).min(limit) } else { limit };
+    let cap = if same && t_prev.is_finite() {
+        (v_prev + q.human_accel * q.saturation_headway_s).min(limit)
+    } else {
+        limit
+    };
     let standing = if same { waiting } else { 0 };
     let stop_distance = standing as f64 * q.spacing_m;
     let restart = (2.0 * stop_distance.max(1.0) / s.accel_max).sqrt();
@@ -1089,7 +1320,8 @@ mod tests {
 
     #[test]
     fn rate_table_is_bilinear_and_rejects_bad_shapes() {
-        let t = RateTable::new(1.0, -1.0, 1.0, 2, 3, vec![0.0, 1.0, 2.0, 1.0, 2.0, 3.0]).unwrap_or_else(|_| unreachable!());
+        let t = RateTable::new(1.0, -1.0, 1.0, 2, 3, vec![0.0, 1.0, 2.0, 1.0, 2.0, 3.0])
+            .unwrap_or_else(|_| unreachable!());
         assert!((t.rate(0.5, 0.5) - 2.0).abs() < 1e-12);
         assert!((t.rate(5.0, -9.0) - 1.0).abs() < 1e-12); // clamped
         assert!(RateTable::new(1.0, -1.0, 1.0, 2, 3, vec![0.0; 5]).is_err());
@@ -1099,9 +1331,14 @@ mod tests {
     #[test]
     fn free_road_cruises_at_the_limit() {
         let s = PlanSettings::default();
-        let plan = plan_vehicle(&input(300.0, 14.0, 0.0), &[table()], &s).unwrap_or_else(|_| unreachable!());
+        let plan = plan_vehicle(&input(300.0, 14.0, 0.0), &[table()], &s)
+            .unwrap_or_else(|_| unreachable!());
         assert_eq!(plan.kind, PlanKind::Free);
-        assert!(plan.speed_mps.iter().all(|&v| v > 13.0), "{:?}", plan.speed_mps);
+        assert!(
+            plan.speed_mps.iter().all(|&v| v > 13.0),
+            "{:?}",
+            plan.speed_mps
+        );
         assert!((plan.arrival_s - 300.0 / 14.0).abs() < 1.0);
     }
 
@@ -1113,9 +1350,21 @@ mod tests {
         i.speed_limit_mps = 14.0;
         let plan = plan_vehicle(&i, &[table()], &s).unwrap_or_else(|_| unreachable!());
         assert_eq!(plan.kind, PlanKind::Glide);
-        assert!(plan.arrival_s >= 30.0 - 1e-6 && plan.arrival_s < 31.5, "{}", plan.arrival_s);
-        let approach: Vec<f64> = plan.speed_mps.iter().zip(&plan.distance_m).filter(|(_, d)| **d >= 0.0).map(|(v, _)| *v).collect();
-        let spread = approach.iter().fold(0.0_f64, |m, v| m.max((v - 10.0).abs()));
+        assert!(
+            plan.arrival_s >= 30.0 - 1e-6 && plan.arrival_s < 31.5,
+            "{}",
+            plan.arrival_s
+        );
+        let approach: Vec<f64> = plan
+            .speed_mps
+            .iter()
+            .zip(&plan.distance_m)
+            .filter(|(_, d)| **d >= 0.0)
+            .map(|(v, _)| *v)
+            .collect();
+        let spread = approach
+            .iter()
+            .fold(0.0_f64, |m, v| m.max((v - 10.0).abs()));
         assert!(spread <= 1.0, "speeds {approach:?}");
     }
 
@@ -1124,7 +1373,8 @@ mod tests {
         // 40 m before the line at 10 m/s with 60 s to wait: gliding that slowly is impossible
         // or dearer than a clean stop.
         let s = PlanSettings::default();
-        let plan = plan_vehicle(&input(40.0, 10.0, 60.0), &[table()], &s).unwrap_or_else(|_| unreachable!());
+        let plan = plan_vehicle(&input(40.0, 10.0, 60.0), &[table()], &s)
+            .unwrap_or_else(|_| unreachable!());
         assert_eq!(plan.kind, PlanKind::Stop);
         assert!(plan.arrival_s >= 60.0 - 1.5);
     }
@@ -1132,20 +1382,35 @@ mod tests {
     #[test]
     fn never_crosses_before_the_window() {
         let s = PlanSettings::default();
-        for &(d, v, t) in &[(200.0, 14.0, 25.0), (120.0, 8.0, 40.0), (60.0, 3.0, 10.0), (500.0, 14.0, 70.0)] {
-            let plan = plan_vehicle(&input(d, v, t), &[table()], &s).unwrap_or_else(|_| unreachable!());
-            assert!(plan.arrival_s >= t - 1e-6, "{d} {v} {t}: {}", plan.arrival_s);
+        for &(d, v, t) in &[
+            (200.0, 14.0, 25.0),
+            (120.0, 8.0, 40.0),
+            (60.0, 3.0, 10.0),
+            (500.0, 14.0, 70.0),
+        ] {
+            let plan =
+                plan_vehicle(&input(d, v, t), &[table()], &s).unwrap_or_else(|_| unreachable!());
+            assert!(
+                plan.arrival_s >= t - 1e-6,
+                "{d} {v} {t}: {}",
+                plan.arrival_s
+            );
         }
     }
 
     #[test]
     fn command_follows_the_plan_and_holds_at_the_stop() {
         let s = PlanSettings::default();
-        let plan = plan_vehicle(&input(40.0, 10.0, 60.0), &[table()], &s).unwrap_or_else(|_| unreachable!());
+        let plan = plan_vehicle(&input(40.0, 10.0, 60.0), &[table()], &s)
+            .unwrap_or_else(|_| unreachable!());
         let a = plan.command(40.0, 10.0, 0.0, &s);
         assert!(a < 0.0, "{a} {plan:?}");
         if let Some(node) = plan.stop_node {
-            assert_eq!(plan.command(plan.distance_m[node], 0.0, 1.0, &s), s.accel_min, "{plan:?}");
+            assert_eq!(
+                plan.command(plan.distance_m[node], 0.0, 1.0, &s),
+                s.accel_min,
+                "{plan:?}"
+            );
         }
     }
 
@@ -1154,15 +1419,27 @@ mod tests {
         let s = PlanSettings::default();
         let q = QueueSettings::default();
         let windows = [(20.0, 50.0), (110.0, 140.0)];
-        let ahead: Vec<Ahead> = (0..5).map(|k| Ahead { distance_m: 1.0 + 7.5 * k as f64, speed_mps: 0.0 }).collect();
+        let ahead: Vec<Ahead> = (0..5)
+            .map(|k| Ahead {
+                distance_m: 1.0 + 7.5 * k as f64,
+                speed_mps: 0.0,
+            })
+            .collect();
         let alone = arrival(200.0, 14.0, 14.0, 0, &[], &windows, &q, &s);
         let queued = arrival(200.0, 14.0, 14.0, 0, &ahead, &windows, &q, &s);
         assert!((alone.earliest_s - (20.0 + q.ego_lead_s)).abs() < 1e-9);
-        assert!((queued.earliest_s - (20.0 + q.startup_s + 5.0 * q.saturation_headway_s)).abs() < 1e-9);
+        assert!(
+            (queued.earliest_s - (20.0 + q.startup_s + 5.0 * q.saturation_headway_s)).abs() < 1e-9
+        );
         assert!((queued.stop_distance_m - 5.0 * 7.5).abs() < 1e-9);
         assert!(queued.arrival_speed_cap_mps < 14.0);
         // Too many to clear this green: the next one.
-        let long: Vec<Ahead> = (0..20).map(|k| Ahead { distance_m: 1.0 + 7.5 * k as f64, speed_mps: 0.0 }).collect();
+        let long: Vec<Ahead> = (0..20)
+            .map(|k| Ahead {
+                distance_m: 1.0 + 7.5 * k as f64,
+                speed_mps: 0.0,
+            })
+            .collect();
         let late = arrival(300.0, 14.0, 14.0, 0, &long, &windows, &q, &s);
         assert!(late.earliest_s >= 110.0);
     }
@@ -1214,7 +1491,9 @@ mod tests {
             .map(|i| {
                 let t = std::time::Instant::now();
                 let p = plan_vehicle(i, &tables, &s).unwrap_or_else(|_| unreachable!());
-                let e = by.entry((p.kind.code(), i.speed_mps < 0.5)).or_insert((0usize, 0.0));
+                let e = by
+                    .entry((p.kind.code(), i.speed_mps < 0.5))
+                    .or_insert((0usize, 0.0));
                 e.0 += 1;
                 e.1 += t.elapsed().as_secs_f64();
                 p
@@ -1228,12 +1507,32 @@ mod tests {
         for p in &plans {
             kinds[p.kind.code() as usize] += 1;
         }
-        eprintln!("{:.1} µs per plan over {} plans (free/glide/stop {kinds:?})", 1e6 * elapsed / plans.len() as f64, plans.len());
-        let text: String = plans.iter().map(|p| format!("{} {:?} {:?} {:.9} {:.9}\n", p.kind.code(), p.distance_m, p.speed_mps, p.arrival_s, p.co2_g)).collect();
+        eprintln!(
+            "{:.1} µs per plan over {} plans (free/glide/stop {kinds:?})",
+            1e6 * elapsed / plans.len() as f64,
+            plans.len()
+        );
+        let text: String = plans
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} {:?} {:?} {:.9} {:.9}\n",
+                    p.kind.code(),
+                    p.distance_m,
+                    p.speed_mps,
+                    p.arrival_s,
+                    p.co2_g
+                )
+            })
+            .collect();
         if let Some(path) = std::env::var_os("ECORUST_PLAN_GOLDEN") {
             match std::fs::read_to_string(&path) {
                 Ok(old) => {
-                    let differ = old.lines().zip(text.lines()).filter(|(a, b)| a != b).count();
+                    let differ = old
+                        .lines()
+                        .zip(text.lines())
+                        .filter(|(a, b)| a != b)
+                        .count();
                     eprintln!("{differ} of {} plans differ from {path:?}", plans.len());
                 }
                 Err(_) => std::fs::write(&path, &text).unwrap_or_else(|_| unreachable!()),
@@ -1248,26 +1547,52 @@ mod tests {
         let plan = plan_vehicle(&old, &[table()], &s).unwrap_or_else(|_| unreachable!());
         // 2 s later, having driven along the plan: the same absolute window.
         let travelled = 2.0 * plan.speed_at(old.distance_m);
-        let mut new = input(old.distance_m - travelled, plan.speed_at(old.distance_m - travelled), old.earliest_s - 2.0);
+        let mut new = input(
+            old.distance_m - travelled,
+            plan.speed_at(old.distance_m - travelled),
+            old.earliest_s - 2.0,
+        );
         new.release_s = old.release_s - 2.0;
         assert!(plan_holds(&plan, &old, 100.0, &new, 102.0, &s));
         // Too old, a window moved by 3 s, a vehicle 2 m/s off its plan, another queue place.
-        assert!(!plan_holds(&plan, &old, 100.0, &new, 100.0 + s.hold_s + 0.1, &s));
-        let moved = PlanInput { earliest_s: new.earliest_s + 3.0, release_s: new.release_s + 3.0, ..new.clone() };
+        assert!(!plan_holds(
+            &plan,
+            &old,
+            100.0,
+            &new,
+            100.0 + s.hold_s + 0.1,
+            &s
+        ));
+        let moved = PlanInput {
+            earliest_s: new.earliest_s + 3.0,
+            release_s: new.release_s + 3.0,
+            ..new.clone()
+        };
         assert!(!plan_holds(&plan, &old, 100.0, &moved, 102.0, &s));
-        let off = PlanInput { speed_mps: new.speed_mps + 2.0, ..new.clone() };
+        let off = PlanInput {
+            speed_mps: new.speed_mps + 2.0,
+            ..new.clone()
+        };
         assert!(!plan_holds(&plan, &old, 100.0, &off, 102.0, &s));
-        let queued = PlanInput { stop_distance_m: 7.5, ..new.clone() };
+        let queued = PlanInput {
+            stop_distance_m: 7.5,
+            ..new.clone()
+        };
         assert!(!plan_holds(&plan, &old, 100.0, &queued, 102.0, &s));
         // hold_s = 0: every re-plan makes a new plan.
-        let always = PlanSettings { hold_s: 0.0, ..s.clone() };
+        let always = PlanSettings {
+            hold_s: 0.0,
+            ..s.clone()
+        };
         assert!(!plan_holds(&plan, &old, 100.0, &new, 102.0, &always));
     }
 
     #[test]
     fn plan_all_matches_one_by_one() {
         let s = PlanSettings::default();
-        let inputs: Vec<PlanInput> = (0..16).map(|k| input(50.0 + 20.0 * k as f64, 5.0 + 0.5 * k as f64, 3.0 * k as f64)).collect();
+        let inputs: Vec<PlanInput> = (0..16)
+            .map(|k| input(50.0 + 20.0 * k as f64, 5.0 + 0.5 * k as f64, 3.0 * k as f64))
+            .collect();
         let tables = [table()];
         let all = plan_all(&inputs, &tables, &s);
         for (i, result) in inputs.iter().zip(all) {
@@ -1277,6 +1602,9 @@ mod tests {
         }
         let mut bad = input(50.0, 5.0, 0.0);
         bad.table = 3;
-        assert!(matches!(plan_vehicle(&bad, &tables, &s), Err(ControlError::Unknown(_))));
+        assert!(matches!(
+            plan_vehicle(&bad, &tables, &s),
+            Err(ControlError::Unknown(_))
+        ));
     }
 }
