@@ -150,6 +150,11 @@ pub struct PlanSettings {
     /// Longest time (s) a plan is kept while its inputs still hold ([`plan_holds`]); 0: a plan
     /// is replaced at every re-plan.
     pub hold_s: f64,
+    /// Weight of the human followers' predicted CO2 in the choice between the glide and the stop
+    /// profile ([`follower_co2`]); 0 (default): the ego's own CO2 only.
+    pub follower_weight: f64,
+    /// Most followers predicted behind a vehicle.
+    pub follower_count: usize,
 }
 
 impl Default for PlanSettings {
@@ -168,6 +173,8 @@ impl Default for PlanSettings {
             allow_stop: true,
             tau_s: 1.0,
             hold_s: 6.0,
+            follower_weight: 0.0,
+            follower_count: 5,
         }
     }
 }
@@ -188,7 +195,9 @@ impl PlanSettings {
             && self.time_step_s > 0.0
             && self.slack_s >= 0.0
             && self.hold_s >= 0.0
-            && self.hold_s.is_finite();
+            && self.hold_s.is_finite()
+            && self.follower_weight.is_finite()
+            && self.follower_weight >= 0.0;
         if ok {
             Ok(())
         } else {
@@ -215,6 +224,10 @@ pub struct PlanInput {
     /// Where it would stand if it stopped (m before the stop line) and when it would start again.
     pub stop_distance_m: f64,
     pub release_s: f64,
+    /// The human-driven vehicles behind it in its lane, nearest first (empty unless
+    /// `follower_weight > 0`), and the green windows of its link (s from now), for [`follower_co2`].
+    pub followers: Vec<Ahead>,
+    pub windows: Vec<(f64, f64)>,
 }
 
 /// Which profile was chosen.
@@ -857,7 +870,12 @@ fn plan_with(
         } else {
             None
         };
-        let bound = stop.as_ref().map(|p| p.co2_g).filter(|c| c.is_finite());
+        // Pruning by the stop's own CO2 would drop the glides the followers' cost may favour.
+        let with_followers = s.follower_weight > 0.0 && !input.followers.is_empty();
+        let bound = stop
+            .as_ref()
+            .map(|p| p.co2_g)
+            .filter(|c| c.is_finite() && !with_followers);
         let lower = bound.map(|_| {
             let capped: Vec<f64> = (0..n)
                 .map(|b| {
@@ -940,11 +958,128 @@ fn plan_with(
         eprintln!("glide {glide_plan:?}\nstop {stop_plan:?}");
     }
     match (glide_plan, stop_plan) {
-        (Some(g), Some(p)) => Ok(if p.co2_g < g.co2_g { p } else { g }),
+        (Some(g), Some(p)) => {
+            // With followers: the profile whose own CO2 plus the followers' predicted CO2 is lower.
+            let (own_g, own_p) = if s.follower_weight > 0.0 && !input.followers.is_empty() {
+                let end = g
+                    .distance_m
+                    .last()
+                    .copied()
+                    .unwrap_or(0.0)
+                    .max(p.distance_m.last().copied().unwrap_or(0.0));
+                (
+                    g.co2_g + s.follower_weight * follower_co2(&g, input, table, s, end),
+                    p.co2_g + s.follower_weight * follower_co2(&p, input, table, s, end),
+                )
+            } else {
+                (g.co2_g, p.co2_g)
+            };
+            Ok(if own_p < own_g { p } else { g })
+        }
         (Some(g), None) => Ok(g),
         (None, Some(p)) => Ok(p),
         (None, None) => Ok(brake_plan(input, v0, s)),
     }
+}
+
+/// IDM of the predicted human followers ([`follower_co2`]): desired time headway (s), minimum
+/// gap (m), comfortable deceleration (m/s²), vehicle length (m); their acceleration is
+/// `QueueSettings::human_accel` as measured (1.5 m/s²).
+const FOLLOWER_HEADWAY_S: f64 = 1.0;
+const FOLLOWER_MIN_GAP_M: f64 = 2.5;
+const FOLLOWER_DECEL: f64 = 2.0;
+const FOLLOWER_ACCEL: f64 = 1.5;
+const VEHICLE_LENGTH_M: f64 = 5.0;
+/// Time step (s) and horizon (s) of the follower prediction; a follower still short of the end
+/// of the ego's departure at the horizon is charged the cruise to it.
+const FOLLOWER_DT_S: f64 = 0.5;
+const FOLLOWER_HORIZON_S: f64 = 150.0;
+
+/// Predicted CO2 (g, the ego's rate table) of the human followers in `input.followers` while they
+/// drive behind `plan` to the stop line and on to `end_m` (the end of the ego's departure,
+/// negative: past the line). The ego drives its plan as [`Plan::command`] would; each follower is
+/// an IDM vehicle behind the one ahead of it that also stops for red at the line (the green
+/// windows of the ego's link; after the last known window the light is taken as green) unless it
+/// is too close to stop at 4.5 m/s². Deterministic.
+pub fn follower_co2(
+    plan: &Plan,
+    input: &PlanInput,
+    table: &RateTable,
+    s: &PlanSettings,
+    end_m: f64,
+) -> f64 {
+    let limit = input.speed_limit_mps.max(0.1);
+    let count = input.followers.len().min(s.follower_count);
+    if count == 0 {
+        return 0.0;
+    }
+    let green = |t: f64| -> bool {
+        match input.windows.last() {
+            None => true,
+            Some(&(_, last_end)) if t >= last_end => true,
+            _ => input.windows.iter().any(|&(a, b)| t >= a && t < b),
+        }
+    };
+    let idm = |v: f64, gap: f64, dv: f64| -> f64 {
+        let desired = FOLLOWER_MIN_GAP_M
+            + (v * FOLLOWER_HEADWAY_S + v * dv / (2.0 * (FOLLOWER_ACCEL * FOLLOWER_DECEL).sqrt()))
+                .max(0.0);
+        FOLLOWER_ACCEL * (1.0 - (v / limit).powi(4) - (desired / gap.max(0.1)).powi(2))
+    };
+    let (mut ego_d, mut ego_v) = (input.distance_m, input.speed_mps);
+    let mut d: Vec<f64> = input.followers[..count]
+        .iter()
+        .map(|f| f.distance_m)
+        .collect();
+    let mut v: Vec<f64> = input.followers[..count]
+        .iter()
+        .map(|f| f.speed_mps.max(0.0))
+        .collect();
+    let mut done = vec![false; count];
+    let mut co2 = 0.0;
+    let steps = (FOLLOWER_HORIZON_S / FOLLOWER_DT_S) as usize;
+    for k in 0..steps {
+        let t = k as f64 * FOLLOWER_DT_S;
+        let red = !green(t);
+        let (mut lead_d, mut lead_v) = (ego_d, ego_v);
+        for j in 0..count {
+            let (dj, vj) = (d[j], v[j]);
+            if done[j] {
+                (lead_d, lead_v) = (dj, vj);
+                continue;
+            }
+            let mut a = idm(vj, dj - lead_d - VEHICLE_LENGTH_M, vj - lead_v);
+            if red && dj > 0.0 && vj * vj <= 2.0 * 4.5 * dj.max(0.01) {
+                a = a.min(idm(vj, dj, vj));
+            }
+            let a = a.clamp(-4.5, FOLLOWER_ACCEL);
+            let v_next = (vj + a * FOLLOWER_DT_S).max(0.0);
+            let a_eff = (v_next - vj) / FOLLOWER_DT_S;
+            co2 += table.rate(0.5 * (vj + v_next), a_eff) * FOLLOWER_DT_S;
+            d[j] = dj - 0.5 * (vj + v_next) * FOLLOWER_DT_S;
+            v[j] = v_next;
+            if d[j] <= end_m {
+                done[j] = true;
+            }
+            (lead_d, lead_v) = (d[j], v[j]);
+        }
+        if done.iter().all(|&x| x) {
+            return co2;
+        }
+        // The ego follows its plan.
+        let a = plan.command(ego_d.max(end_m), ego_v, t, s);
+        let v_next = (ego_v + a * FOLLOWER_DT_S).clamp(0.0, limit);
+        ego_d -= 0.5 * (ego_v + v_next) * FOLLOWER_DT_S;
+        ego_v = v_next;
+    }
+    // Still on the way at the horizon: the cruise to the end at the speed limit.
+    let cruise = table.rate(limit, 0.0);
+    for j in 0..count {
+        if !done[j] {
+            co2 += cruise * (d[j] - end_m).max(0.0) / limit;
+        }
+    }
+    co2
 }
 
 /// Fallback when no grid profile exists (e.g. too close to stop smoothly): brake to a stop at
@@ -1279,6 +1414,8 @@ pub fn arrival(
         arrival_speed_cap_mps: cap,
         stop_distance_m: stop_distance.min(distance_m),
         release_s: (earliest - restart).max(0.0),
+        followers: Vec::new(),
+        windows: windows.to_vec(),
     }
 }
 
@@ -1315,6 +1452,8 @@ mod tests {
             arrival_speed_cap_mps: 14.0,
             stop_distance_m: 0.0,
             release_s: (earliest - 1.0).max(0.0),
+            followers: Vec::new(),
+            windows: Vec::new(),
         }
     }
 
@@ -1377,6 +1516,157 @@ mod tests {
             .unwrap_or_else(|_| unreachable!());
         assert_eq!(plan.kind, PlanKind::Stop);
         assert!(plan.arrival_s >= 60.0 - 1.5);
+    }
+
+    /// A plan from `input` with the glide or the stop forced (the choice itself is what the
+    /// follower weight changes).
+    fn forced(input: &PlanInput, stop: bool) -> Plan {
+        let s = PlanSettings::default();
+        let t = table();
+        let grid = speed_grid(input.speed_limit_mps, s.speed_step);
+        let dep = departure(&t, &grid, &s);
+        if stop {
+            let mut buffers = (Vec::new(), Vec::new(), Vec::new());
+            stop_profile(
+                input,
+                &t,
+                &grid,
+                &dep,
+                &s,
+                input.speed_mps,
+                t.rate(0.0, 0.0),
+                &mut buffers,
+            )
+            .unwrap_or_else(|| unreachable!())
+        } else {
+            plan_with(
+                input,
+                &t,
+                &dep,
+                &PlanSettings {
+                    allow_stop: false,
+                    ..s
+                },
+            )
+            .unwrap_or_else(|_| unreachable!())
+        }
+    }
+
+    #[test]
+    fn followers_on_a_free_road_cost_their_cruise() {
+        // Ego and one follower 30 m behind, both at the 14-m/s limit, always green: the follower
+        // cruises the 330 m to the end of the departure (300 m + 30 m behind + 0 past the plan's
+        // end, which the follower reaches at the limit): CO2 ≈ cruise rate × distance / speed.
+        let mut ego = input(300.0, 14.0, 0.0);
+        ego.followers = vec![Ahead {
+            distance_m: 330.0,
+            speed_mps: 14.0,
+        }];
+        let plan = plan_vehicle(&ego, &[table()], &PlanSettings::default())
+            .unwrap_or_else(|_| unreachable!());
+        let end = plan.distance_m.last().copied().unwrap_or(0.0);
+        let expected = table().rate(14.0, 0.0) * (330.0 - end) / 14.0;
+        let got = follower_co2(&plan, &ego, &table(), &PlanSettings::default(), end);
+        assert!(
+            (got - expected).abs() < 0.05 * expected,
+            "{got} vs {expected}"
+        );
+        // No followers: nothing to add.
+        assert_eq!(
+            follower_co2(
+                &plan,
+                &input(300.0, 14.0, 0.0),
+                &table(),
+                &PlanSettings::default(),
+                end
+            ),
+            0.0
+        );
+    }
+
+    #[test]
+    fn a_stopping_leader_costs_its_followers_more_than_a_glide() {
+        // Red for 20 s, then green for 40 s; ego 200 m before the line at 14 m/s, two humans
+        // behind at 14 m/s. Gliding lets them roll through behind it; stopping makes them stop too.
+        let mut ego = input(200.0, 14.0, 20.0);
+        ego.latest_s = 60.0;
+        ego.windows = vec![(20.0, 60.0), (110.0, 150.0)];
+        ego.followers = vec![
+            Ahead {
+                distance_m: 230.0,
+                speed_mps: 14.0,
+            },
+            Ahead {
+                distance_m: 260.0,
+                speed_mps: 14.0,
+            },
+        ];
+        let (glide, stop) = (forced(&ego, false), forced(&ego, true));
+        assert_eq!((glide.kind, stop.kind), (PlanKind::Glide, PlanKind::Stop));
+        let end = glide
+            .distance_m
+            .last()
+            .copied()
+            .unwrap_or(0.0)
+            .max(stop.distance_m.last().copied().unwrap_or(0.0));
+        let s = PlanSettings::default();
+        let (behind_glide, behind_stop) = (
+            follower_co2(&glide, &ego, &table(), &s, end),
+            follower_co2(&stop, &ego, &table(), &s, end),
+        );
+        assert!(
+            behind_glide > 0.0 && behind_stop > behind_glide,
+            "glide {behind_glide} stop {behind_stop}"
+        );
+        // Deterministic.
+        assert_eq!(behind_stop, follower_co2(&stop, &ego, &table(), &s, end));
+    }
+
+    #[test]
+    fn the_follower_cost_can_turn_a_stop_into_a_glide() {
+        // 60 m before the line at 8 m/s, green from 30 s to 60 s: alone the ego stops (its own
+        // CO2: 56 g against 62 g gliding); the four humans 20 m apart behind it emit 338 g behind
+        // the stop and 309 g behind the glide, so with them the glide wins (371 g < 394 g).
+        let mut ego = input(60.0, 8.0, 30.0);
+        ego.latest_s = 60.0;
+        ego.windows = vec![(30.0, 60.0), (120.0, 150.0)];
+        ego.followers = (1..=4)
+            .map(|k| Ahead {
+                distance_m: 60.0 + 20.0 * k as f64,
+                speed_mps: 8.0,
+            })
+            .collect();
+        let alone = plan_vehicle(&ego, &[table()], &PlanSettings::default())
+            .unwrap_or_else(|_| unreachable!());
+        let platoon = PlanSettings {
+            follower_weight: 1.0,
+            ..PlanSettings::default()
+        };
+        let with = plan_vehicle(&ego, &[table()], &platoon).unwrap_or_else(|_| unreachable!());
+        assert_eq!(alone.kind, PlanKind::Stop);
+        assert_eq!(with.kind, PlanKind::Glide);
+        assert!(with.arrival_s >= 30.0 - 1e-6 && with.arrival_s <= 60.0);
+    }
+
+    #[test]
+    fn followers_stop_for_red_when_their_leader_is_through() {
+        // The ego crosses at once (always green for it in the plan), the follower 150 m behind
+        // meets a red from 5 s to 45 s: it must wait, so it emits more than on an open road.
+        let mut ego = input(100.0, 14.0, 0.0);
+        ego.followers = vec![Ahead {
+            distance_m: 250.0,
+            speed_mps: 14.0,
+        }];
+        let plan = plan_vehicle(&ego, &[table()], &PlanSettings::default())
+            .unwrap_or_else(|_| unreachable!());
+        let end = plan.distance_m.last().copied().unwrap_or(0.0);
+        let open = follower_co2(&plan, &ego, &table(), &PlanSettings::default(), end);
+        ego.windows = vec![(0.0, 5.0), (45.0, 90.0), (135.0, 180.0)];
+        let red = follower_co2(&plan, &ego, &table(), &PlanSettings::default(), end);
+        assert!(
+            red > open + 10.0 * table().rate(0.0, 0.0),
+            "red {red} open {open}"
+        );
     }
 
     #[test]
@@ -1471,6 +1761,8 @@ mod tests {
                     arrival_speed_cap_mps: if queued > 0.0 { limit * next() } else { limit },
                     stop_distance_m: queued.min(distance),
                     release_s: (earliest - 1.0).max(0.0),
+                    followers: Vec::new(),
+                    windows: Vec::new(),
                 }
             })
             .collect()

@@ -546,6 +546,8 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "allow_stop" => s.allow_stop = value != 0.0,
             "tau_s" => s.tau_s = value,
             "hold_s" => s.hold_s = value,
+            "follower_weight" => s.follower_weight = value,
+            "follower_count" => s.follower_count = value.max(0.0) as usize,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }
@@ -670,6 +672,12 @@ impl Planner {
                     return Err(ecorust_control::ControlError::Data(format!("vehicle {i} has rate table {}", table[i])).into());
                 }
             }
+            let mut controlled = vec![false; lanes];
+            for &r in &rows {
+                if r >= 0 {
+                    controlled[r as usize] = true;
+                }
+            }
             // Which vehicles need a new plan, and their inputs.
             let mut todo = Vec::new();
             let mut inputs = Vec::new();
@@ -686,7 +694,21 @@ impl Planner {
                     .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row])
                     .map(|j| Ahead { distance_m: distance[j], speed_mps: lane_speed[j] })
                     .collect();
-                let input = arrival(distance[row], speed[i], limit[i], table[i] as usize, &ahead, &window_rows[i], queue, settings);
+                let mut input = arrival(distance[row], speed[i], limit[i], table[i] as usize, &ahead, &window_rows[i], queue, settings);
+                if settings.follower_weight > 0.0 {
+                    // The human vehicles behind it in its lane, nearest first, up to the next
+                    // controlled vehicle (it plans its own platoon).
+                    let mut behind: Vec<usize> = (0..lanes)
+                        .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] > distance[row])
+                        .collect();
+                    behind.sort_by(|&a, &b| distance[a].total_cmp(&distance[b]));
+                    input.followers = behind
+                        .into_iter()
+                        .take_while(|j| !controlled[*j])
+                        .take(settings.follower_count)
+                        .map(|j| Ahead { distance_m: distance[j], speed_mps: lane_speed[j] })
+                        .collect();
+                }
                 // Re-planning a vehicle whose situation has not changed would give its plan again.
                 if let Some((plan, at, old)) = plans.get(&keys[i]) {
                     if plan_holds(plan, old, *at, &input, now_s, settings) {
@@ -766,6 +788,7 @@ fn plan_one(
     let planner = Planner::new_from(values, shape[0], shape[1], speed_step, accel_min, accel_step, settings)?;
     let input = ecorust_control::plan::PlanInput {
         distance_m, speed_mps, speed_limit_mps, table: 0, earliest_s, latest_s, arrival_speed_cap_mps, stop_distance_m, release_s,
+        followers: Vec::new(), windows: Vec::new(),
     };
     let (tables, settings) = (planner.0, planner.1);
     let plan = detach(py, move || ecorust_control::plan::plan_vehicle(&input, &tables, &settings).map_err(CoreError::from))?;

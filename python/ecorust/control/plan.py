@@ -20,6 +20,9 @@ of the stop line, plus what a roadside unit's detection gives):
   line, speed). A roadside unit with stop-bar and advance detection or a camera/radar tracker
   gives the count and positions of stopped and slow vehicles per lane (and connected vehicles
   report their own state, SAE J2735 BSM), which is all the queue model uses.
+- With ``followers`` > 0 (the platoon option): the distance and speed of the vehicles behind it
+  in its lane, from the same detection, to predict how the human drivers behind would follow
+  each candidate profile.
 - Nothing else: no future arrivals, no other lanes, no turning intentions of others.
 
 The queue model and the DP are documented in the Rust module (``crates/ecorust-control/src/plan.rs``).
@@ -100,6 +103,15 @@ class PlanSettings:
     hold: float = 6.0
     """Longest time (s) a plan is kept while its inputs hold (window, release and stop place
     within 1 s / 1 m, speed within one grid step of the plan); 0 re-plans every ``replan`` s."""
+    followers: float = 0.0
+    """Weight of the human followers' predicted CO2 when choosing between gliding to the window and
+    stopping (0: the vehicle's own CO2 only). With ``followers=1`` the up to ``follower_count``
+    human vehicles behind it in its lane (up to the next controlled one) are predicted as IDM
+    drivers behind its planned profile, stopping for red (kernel ``follower_co2``). Measured on
+    20 Salt Lake City intersections (3 seeds, 600 steps, neuralmoves): it raises throughput and
+    lowers the CO2 cut (0.5 % against 0.7 % at 10 %, 0.5 % against 1.4 % at 50 % adoption), so it
+    is off by default (issue-13 note, session 5)."""
+    follower_count: float = 5
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
@@ -107,7 +119,7 @@ class PlanSettings:
             "stages": float(int(self.stages)), "speed_step": self.speed_step, "time_step_s": self.time_step,
             "slack_s": self.slack, "allow_stop": self.allow_stop, "tau_s": self.tau, "accel_max": self.accel_max,
             "accel_min": self.accel_min, "departure_accel": self.departure_accel, "time_value_g_per_s": self.time_value,
-            "hold_s": self.hold,
+            "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
         }
 
 

@@ -172,3 +172,15 @@ def test_a_run_is_labelled_by_the_controller_spec_it_was_asked_for():
     result = run(scenario, "plan:speed_step=0.5", seed=0, safety=False, score_emissions=False)
     assert result.controller == "plan:speed_step=0.5"
     assert run(scenario, "human", seed=0, safety=False, score_emissions=False).controller == "human"
+
+
+def test_plan_with_followers_in_sumo_is_safe_deterministic_and_acts():
+    # The platoon option at partial adoption: still no red-light crossing, the same trajectories
+    # for the same seed, and the followers' cost changes some choices (else the option is inert).
+    scenario = _scenario(penetration=0.3)
+    first, violations, controlled = _drive("plan:followers=1", scenario)
+    second, _, _ = _drive("plan:followers=1", scenario)
+    alone, _, _ = _drive("plan", scenario)
+    assert controlled > 20 and violations == 0
+    assert first.trajectories.equals(second.trajectories)
+    assert not first.trajectories.equals(alone.trajectories)
