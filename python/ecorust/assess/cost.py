@@ -20,20 +20,20 @@ incoming leg, on 1-s steps:
   stay in SUMO's insertion queue, where they are not simulated;
 - a vehicle leaves the network the exit's mean travel time after crossing the line.
 
-The constants were fitted, with the CPU coefficients of
-:data:`ecorust.assess.profiles.RUN_CPU_PER_VEHICLE_STEP_S` and its neighbours, to the 6,524 runs
-of three measured jobs on 2 cores (2026-12-17): the quick profile on the sample city (881 runs) and
-on the 40 Salt Lake City intersections (1,478 runs), and ``--profile full --controller glosa``
-on the same 40 (3,565 runs, 1,550 steps each, held-green ceiling runs included). Predicted
-vehicle-steps correlate with the measured ones at r = 0.85–0.97 for the quick runs and 0.65–0.95
-for the full ones; each job's total CPU is reproduced within 3 % (bench/README.md, "cost model").
+The constants were chosen, and the CPU coefficients of
+:data:`ecorust.assess.profiles.RUN_CPU_PER_VEHICLE_STEP_S` and its neighbours fitted, on the 6,524
+runs of three measured jobs on 2 cores (2026-12-17): the quick profile on the sample city (881
+runs) and on the 40 Salt Lake City intersections (1,478 runs), and ``--profile full --controller
+glosa`` on the same 40 (3,565 runs, 1,550 steps each, held-green ceiling runs included).
+Predicted vehicle-steps correlate with the measured ones at r = 0.85–0.96 per run for the quick
+jobs and 0.65–0.95 for the full one; each job's total worker CPU is reproduced within 7 %
+(bench/README.md, "Cost model in vehicle-steps").
 """
 
 from __future__ import annotations
 
 import functools
 import logging
-from dataclasses import replace
 from typing import Any
 
 __all__ = [
@@ -156,7 +156,3 @@ def task_vehicle_steps(task: Any) -> float | None:
     finally:
         logger.setLevel(previous)
 
-
-def with_inflow(task: Any, inflow_increase_pct: float) -> Any:
-    """``task`` at another inflow (for pricing stress runs that are not planned yet)."""
-    return replace(task, inflow_increase_pct=inflow_increase_pct)
