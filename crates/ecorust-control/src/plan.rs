@@ -862,6 +862,7 @@ fn plan_with(
     }
     // The stop profile is cheap (two time-free passes): with it first, the timed DP prunes every
     // glide that cannot emit less than stopping.
+    let with_followers = s.follower_weight > 0.0 && !input.followers.is_empty();
     let mut stop_first: Option<Option<Plan>> = None;
     if glide.is_none() {
         let latest = input.latest_s.min(input.earliest_s + s.slack_s);
@@ -871,7 +872,6 @@ fn plan_with(
             None
         };
         // Pruning by the stop's own CO2 would drop the glides the followers' cost may favour.
-        let with_followers = s.follower_weight > 0.0 && !input.followers.is_empty();
         let bound = stop
             .as_ref()
             .map(|p| p.co2_g)
@@ -960,13 +960,8 @@ fn plan_with(
     match (glide_plan, stop_plan) {
         (Some(g), Some(p)) => {
             // With followers: the profile whose own CO2 plus the followers' predicted CO2 is lower.
-            let (own_g, own_p) = if s.follower_weight > 0.0 && !input.followers.is_empty() {
-                let end = g
-                    .distance_m
-                    .last()
-                    .copied()
-                    .unwrap_or(0.0)
-                    .max(p.distance_m.last().copied().unwrap_or(0.0));
+            let (own_g, own_p) = if with_followers {
+                let end = departure_end(&g, &p);
                 (
                     g.co2_g + s.follower_weight * follower_co2(&g, input, table, s, end),
                     p.co2_g + s.follower_weight * follower_co2(&p, input, table, s, end),
@@ -982,6 +977,13 @@ fn plan_with(
     }
 }
 
+/// Where the later-ending of two plans' departures ends (m, negative: past the line): the common
+/// end to which [`follower_co2`] prices the followers behind either.
+fn departure_end(a: &Plan, b: &Plan) -> f64 {
+    let end = |p: &Plan| p.distance_m.last().copied().unwrap_or(0.0);
+    end(a).max(end(b))
+}
+
 /// IDM of the predicted human followers ([`follower_co2`]): desired time headway (s), minimum
 /// gap (m), comfortable deceleration (m/s²), vehicle length (m); their acceleration is
 /// `QueueSettings::human_accel` as measured (1.5 m/s²).
@@ -990,6 +992,8 @@ const FOLLOWER_MIN_GAP_M: f64 = 2.5;
 const FOLLOWER_DECEL: f64 = 2.0;
 const FOLLOWER_ACCEL: f64 = 1.5;
 const VEHICLE_LENGTH_M: f64 = 5.0;
+/// Hardest braking of a predicted follower (m/s²): it stops for red only if it can within it.
+const FOLLOWER_EMERGENCY_DECEL: f64 = 4.5;
 /// Time step (s) and horizon (s) of the follower prediction; a follower still short of the end
 /// of the ego's departure at the horizon is charged the cruise to it.
 const FOLLOWER_DT_S: f64 = 0.5;
@@ -1049,10 +1053,10 @@ pub fn follower_co2(
                 continue;
             }
             let mut a = idm(vj, dj - lead_d - VEHICLE_LENGTH_M, vj - lead_v);
-            if red && dj > 0.0 && vj * vj <= 2.0 * 4.5 * dj.max(0.01) {
+            if red && dj > 0.0 && vj * vj <= 2.0 * FOLLOWER_EMERGENCY_DECEL * dj.max(0.01) {
                 a = a.min(idm(vj, dj, vj));
             }
-            let a = a.clamp(-4.5, FOLLOWER_ACCEL);
+            let a = a.clamp(-FOLLOWER_EMERGENCY_DECEL, FOLLOWER_ACCEL);
             let v_next = (vj + a * FOLLOWER_DT_S).max(0.0);
             let a_eff = (v_next - vj) / FOLLOWER_DT_S;
             co2 += table.rate(0.5 * (vj + v_next), a_eff) * FOLLOWER_DT_S;
@@ -1603,12 +1607,7 @@ mod tests {
         ];
         let (glide, stop) = (forced(&ego, false), forced(&ego, true));
         assert_eq!((glide.kind, stop.kind), (PlanKind::Glide, PlanKind::Stop));
-        let end = glide
-            .distance_m
-            .last()
-            .copied()
-            .unwrap_or(0.0)
-            .max(stop.distance_m.last().copied().unwrap_or(0.0));
+        let end = departure_end(&glide, &stop);
         let s = PlanSettings::default();
         let (behind_glide, behind_stop) = (
             follower_co2(&glide, &ego, &table(), &s, end),

@@ -422,10 +422,11 @@ def run_simulation_task(task: SimulationTask) -> dict[str, pl.DataFrame]:
     run_row: dict[str, Any] = {**identity, **{column: _metric(metrics, name) for column, name in _RUN_METRICS.items()}}
     run_row["vehicles"] = float(trajectories["vehicle_id"].n_unique()) if trajectories.height else 0.0
     run_row["vehicle_steps"] = float(trajectories.height)
-    # The cost model's prediction beside the measurement (refits of the cost model need both).
-    from ecorust.assess.cost import task_vehicle_steps
+    # The cost model's prediction beside the measurement (refits of the cost model need both),
+    # from the scenario this run simulated (penetration does not enter the fluid model).
+    from ecorust.assess.cost import expected_vehicle_steps
 
-    run_row["vehicle_steps_expected"] = task_vehicle_steps(task)
+    run_row["vehicle_steps_expected"] = expected_vehicle_steps(scenario)
     run_row["safety_recorded"] = bool(task.safety)
     if not task.safety:
         for name in _SAFETY_COLUMNS:
