@@ -108,9 +108,10 @@ class PlanSettings:
     stopping (0: the vehicle's own CO2 only). With ``followers=1`` the up to ``follower_count``
     human vehicles behind it in its lane (up to the next controlled one) are predicted as IDM
     drivers behind its planned profile, stopping for red (kernel ``follower_co2``). Measured on
-    20 Salt Lake City intersections (3 seeds, 600 steps, neuralmoves): it raises throughput and
-    lowers the CO2 cut (0.5 % against 0.7 % at 10 %, 0.5 % against 1.4 % at 50 % adoption), so it
-    is off by default (issue-13 note, session 5)."""
+    20 real Salt Lake City intersections (3 seeds, 600 steps, peak, neuralmoves, 95 % bootstrap
+    intervals): it raises throughput and lowers the CO2 cut (0.49 % [−0.17, 1.28] against 0.69 %
+    [0.21, 1.24] at 10 %, 0.47 % [−0.59, 1.63] against 1.36 % [0.37, 2.43] at 50 % adoption), so
+    it is off by default (issue-13 note, session 5)."""
     follower_count: float = 5
 
     def kernel(self) -> dict[str, float]:
