@@ -43,6 +43,13 @@ pip=("$venv/bin/python" -m pip)
 # Re-resolve dependencies only when pyproject.toml changed.
 stamp="$venv/.ecorust-deps-$(sha256sum pyproject.toml | cut -c1-16)"
 if [ ! -e "$stamp" ]; then
+    # A full install takes about 8 GB in the environment (torch and its CUDA wheels: ~5 GB) and
+    # 3 GB for the Rust build; pip's own message on a full disk names neither.
+    free_kb=$(df -Pk "$(dirname "$venv")" 2>/dev/null | awk 'NR == 2 {print $4}')
+    if [ -n "${free_kb:-}" ] && [ "$free_kb" -lt $((12 * 1024 * 1024)) ]; then
+        echo "bootstrap: only $((free_kb / 1024 / 1024)) GB free on the disk of $venv; the install needs about 12 GB" \
+             "(Python packages ~8 GB, Rust build ~3 GB). Free some space or set ECORUST_VENV to another disk." >&2
+    fi
     echo "bootstrap: installing Python dependencies into $venv (torch from PyPI is a large download)"
     "${pip[@]}" install -q --upgrade pip maturin
     # Install the declared dependencies and every extra (the README's commands install

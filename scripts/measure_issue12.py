@@ -170,7 +170,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--horizon", type=int, default=600)
     parser.add_argument("--adoption", default="1.0,0.2")
-    parser.add_argument("--controllers", default="glosa,anticipate")
+    parser.add_argument("--controllers", default="glosa,anticipate",
+                        help="comma-separated controller specs; separate them with `;` instead when a spec "
+                             "has several settings (`plan:cooperative=1,slack=4;glosa`)")
     parser.add_argument("--idm", default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--suites", default=",".join(SUITES))
@@ -201,7 +203,7 @@ def main() -> None:
         tick = time.time()
         runs, ceilings, optima = measure_intersection(
             intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",") if x],
-            [c for c in args.controllers.split(",") if c], args.idm, args.workers, suites,
+            [c for c in args.controllers.split(";" if ";" in args.controllers else ",") if c], args.idm, args.workers, suites,
             ceiling=not args.no_ceiling, optimum=args.optimum, hour=args.hour, safety=args.safety,
         )
         if optima.height:

@@ -155,6 +155,14 @@ pub struct PlanSettings {
     pub follower_weight: f64,
     /// Most followers predicted behind a vehicle.
     pub follower_count: usize,
+    /// Use the planned stop-line crossing of a controlled vehicle ahead (gliding or free, as
+    /// its plan says) in [`arrival`] instead of predicting it as a human that queues: V2V / a
+    /// roadside unit that plans every connected vehicle of the approach knows those plans.
+    pub cooperative: bool,
+    /// Release a vehicle standing at its stop as soon as the vehicle directly ahead of it in its
+    /// lane moves off (faster than [`QueueSettings::standing_mps`]), as a human driver starts,
+    /// instead of waiting for the planned release; the binding applies it.
+    pub leader_release: bool,
 }
 
 impl Default for PlanSettings {
@@ -175,6 +183,8 @@ impl Default for PlanSettings {
             hold_s: 6.0,
             follower_weight: 0.0,
             follower_count: 5,
+            cooperative: true,
+            leader_release: false,
         }
     }
 }
@@ -281,12 +291,18 @@ impl Plan {
         let n = self.distance_m.len();
         let limit = self.speed_mps.last().copied().unwrap_or(speed_mps);
         let clampa = |a: f64| a.clamp(settings.accel_min, settings.accel_max);
+        let mut at = distance_m;
         if let Some(stop) = self.stop_node.filter(|&k| k < n) {
-            if distance_m <= self.distance_m[stop] + 0.5 && elapsed_s < self.release_s {
-                return settings.accel_min;
+            if distance_m <= self.distance_m[stop] + 0.5 {
+                if elapsed_s < self.release_s {
+                    return settings.accel_min;
+                }
+                // Released: a vehicle standing at (or up to 0.5 m short of) its stop node starts
+                // on the restart stage, not on the last metres of the stage into the stop.
+                at = distance_m.min(self.distance_m[stop] - 1e-6);
             }
         }
-        match self.stage_at(distance_m) {
+        match self.stage_at(at) {
             Some((a, planned)) => clampa(a + (planned - speed_mps) / settings.tau_s),
             None => clampa((limit - speed_mps) / settings.tau_s),
         }
@@ -1300,11 +1316,25 @@ impl Default for QueueSettings {
     }
 }
 
-/// A vehicle ahead in the ego's lane: distance to the stop line (m) and speed (m/s).
+/// A vehicle ahead in the ego's lane: distance to the stop line (m) and speed (m/s), and, for
+/// a controlled vehicle whose plan glides or cruises through (not a stop plan), its planned
+/// stop-line crossing time (s from now; `NaN` when not known).
 #[derive(Clone, Copy, Debug)]
 pub struct Ahead {
     pub distance_m: f64,
     pub speed_mps: f64,
+    pub planned_s: f64,
+}
+
+impl Ahead {
+    /// A vehicle seen by detection only (no plan known).
+    pub fn detected(distance_m: f64, speed_mps: f64) -> Self {
+        Self {
+            distance_m,
+            speed_mps,
+            planned_s: f64::NAN,
+        }
+    }
 }
 
 /// Time to cover `distance` from speed `v` accelerating at `a` up to `limit`, then cruising.
@@ -1364,13 +1394,24 @@ pub fn arrival(
         } else {
             q.moving_headway_s
         };
-        let t_min = t_kin.max(t_prev + headway);
-        let (t, w) = place(t_min, windows, q.startup_s, 0.0)
+        // A cooperative vehicle ahead that plans to glide through crosses when it planned to
+        // (no earlier than the one ahead of it allows, inside a green, led in like the ego).
+        let planned = s.cooperative && vehicle.planned_s.is_finite() && vehicle.planned_s >= 0.0;
+        let (t_min, startup) = if planned {
+            (vehicle.planned_s.max(t_prev + headway), q.ego_lead_s)
+        } else {
+            (t_kin.max(t_prev + headway), q.startup_s)
+        };
+        let (t, w) = place(t_min, windows, startup, 0.0)
             .unwrap_or((t_min.max(windows.last().map_or(0.0, |w| w.1)), last_window));
         if w != window_prev {
             waiting = 0;
         }
-        let waits = t > t_kin + 1.0;
+        let waits = if planned {
+            t > t_min + 1.0
+        } else {
+            t > t_kin + 1.0
+        };
         prev_waited = waits;
         v_prev = if waits {
             let x = waiting as f64 * q.spacing_m + 1.0;
@@ -1562,10 +1603,7 @@ mod tests {
         // cruises the 330 m to the end of the departure (300 m + 30 m behind + 0 past the plan's
         // end, which the follower reaches at the limit): CO2 ≈ cruise rate × distance / speed.
         let mut ego = input(300.0, 14.0, 0.0);
-        ego.followers = vec![Ahead {
-            distance_m: 330.0,
-            speed_mps: 14.0,
-        }];
+        ego.followers = vec![Ahead::detected(330.0, 14.0)];
         let plan = plan_vehicle(&ego, &[table()], &PlanSettings::default())
             .unwrap_or_else(|_| unreachable!());
         let end = plan.distance_m.last().copied().unwrap_or(0.0);
@@ -1595,16 +1633,7 @@ mod tests {
         let mut ego = input(200.0, 14.0, 20.0);
         ego.latest_s = 60.0;
         ego.windows = vec![(20.0, 60.0), (110.0, 150.0)];
-        ego.followers = vec![
-            Ahead {
-                distance_m: 230.0,
-                speed_mps: 14.0,
-            },
-            Ahead {
-                distance_m: 260.0,
-                speed_mps: 14.0,
-            },
-        ];
+        ego.followers = vec![Ahead::detected(230.0, 14.0), Ahead::detected(260.0, 14.0)];
         let (glide, stop) = (forced(&ego, false), forced(&ego, true));
         assert_eq!((glide.kind, stop.kind), (PlanKind::Glide, PlanKind::Stop));
         let end = departure_end(&glide, &stop);
@@ -1630,10 +1659,7 @@ mod tests {
         ego.latest_s = 60.0;
         ego.windows = vec![(30.0, 60.0), (120.0, 150.0)];
         ego.followers = (1..=4)
-            .map(|k| Ahead {
-                distance_m: 60.0 + 20.0 * k as f64,
-                speed_mps: 8.0,
-            })
+            .map(|k| Ahead::detected(60.0 + 20.0 * k as f64, 8.0))
             .collect();
         let alone = plan_vehicle(&ego, &[table()], &PlanSettings::default())
             .unwrap_or_else(|_| unreachable!());
@@ -1652,10 +1678,7 @@ mod tests {
         // The ego crosses at once (always green for it in the plan), the follower 150 m behind
         // meets a red from 5 s to 45 s: it must wait, so it emits more than on an open road.
         let mut ego = input(100.0, 14.0, 0.0);
-        ego.followers = vec![Ahead {
-            distance_m: 250.0,
-            speed_mps: 14.0,
-        }];
+        ego.followers = vec![Ahead::detected(250.0, 14.0)];
         let plan = plan_vehicle(&ego, &[table()], &PlanSettings::default())
             .unwrap_or_else(|_| unreachable!());
         let end = plan.distance_m.last().copied().unwrap_or(0.0);
@@ -1704,15 +1727,29 @@ mod tests {
     }
 
     #[test]
+    fn a_released_vehicle_starts_even_if_it_stopped_short_of_its_stop_node() {
+        // Stop 40 m out, released at 20 s. Standing 0.3 m short of the node, before its release
+        // it holds; after it, it starts (before the fix it kept braking on the last metres of
+        // the stage into the stop until the next re-plan).
+        let s = PlanSettings::default();
+        let plan = plan_vehicle(&input(80.0, 10.0, 60.0), &[table()], &s)
+            .unwrap_or_else(|_| unreachable!());
+        assert_eq!(plan.kind, PlanKind::Stop, "{plan:?}");
+        let node = plan.stop_node.unwrap_or_else(|| unreachable!());
+        let short = plan.distance_m[node] + 0.3;
+        assert_eq!(plan.command(short, 0.0, 0.0, &s), s.accel_min);
+        let released = plan.command(short, 0.0, plan.release_s + 0.5, &s);
+        assert!(released > 0.0, "{released} {plan:?}");
+        assert!(plan.command(plan.distance_m[node], 0.0, plan.release_s + 0.5, &s) > 0.0);
+    }
+
+    #[test]
     fn queue_delays_the_window() {
         let s = PlanSettings::default();
         let q = QueueSettings::default();
         let windows = [(20.0, 50.0), (110.0, 140.0)];
         let ahead: Vec<Ahead> = (0..5)
-            .map(|k| Ahead {
-                distance_m: 1.0 + 7.5 * k as f64,
-                speed_mps: 0.0,
-            })
+            .map(|k| Ahead::detected(1.0 + 7.5 * k as f64, 0.0))
             .collect();
         let alone = arrival(200.0, 14.0, 14.0, 0, &[], &windows, &q, &s);
         let queued = arrival(200.0, 14.0, 14.0, 0, &ahead, &windows, &q, &s);
@@ -1724,13 +1761,55 @@ mod tests {
         assert!(queued.arrival_speed_cap_mps < 14.0);
         // Too many to clear this green: the next one.
         let long: Vec<Ahead> = (0..20)
-            .map(|k| Ahead {
-                distance_m: 1.0 + 7.5 * k as f64,
-                speed_mps: 0.0,
-            })
+            .map(|k| Ahead::detected(1.0 + 7.5 * k as f64, 0.0))
             .collect();
         let late = arrival(300.0, 14.0, 14.0, 0, &long, &windows, &q, &s);
         assert!(late.earliest_s >= 110.0);
+    }
+
+    #[test]
+    fn a_cooperative_leader_crosses_when_it_planned() {
+        // Red until 20 s. The leader, 100 m out at 5 m/s, plans to glide through at 22 s. As a
+        // human it is predicted to cross after its start-up at 24 s and the ego a saturation
+        // headway later; with its plan known it crosses at 22 s and the ego follows at the
+        // moving headway. A leader that plans a time before the green is held to the onset.
+        let windows = [(20.0, 50.0), (110.0, 140.0)];
+        let q = QueueSettings::default();
+        let leader = Ahead {
+            planned_s: 22.0,
+            ..Ahead::detected(100.0, 5.0)
+        };
+        let plain = PlanSettings {
+            cooperative: false,
+            ..PlanSettings::default()
+        };
+        let cooperative = PlanSettings::default();
+        let human = arrival(200.0, 10.0, 14.0, 0, &[leader], &windows, &q, &plain);
+        let coop = arrival(200.0, 10.0, 14.0, 0, &[leader], &windows, &q, &cooperative);
+        assert!((human.earliest_s - (20.0 + q.startup_s + q.saturation_headway_s)).abs() < 1e-9);
+        assert!((coop.earliest_s - (22.0 + q.moving_headway_s)).abs() < 1e-9);
+        assert_eq!(
+            coop.stop_distance_m, 0.0,
+            "a gliding leader leaves no queue to stop behind"
+        );
+        let early = Ahead {
+            planned_s: 5.0,
+            ..leader
+        };
+        let held = arrival(200.0, 10.0, 14.0, 0, &[early], &windows, &q, &cooperative);
+        assert!((held.earliest_s - (20.0 + q.ego_lead_s + q.saturation_headway_s)).abs() < 1e-9);
+        // Unknown plans (NaN) fall back to the queue model.
+        let unknown = arrival(
+            200.0,
+            10.0,
+            14.0,
+            0,
+            &[Ahead::detected(100.0, 5.0)],
+            &windows,
+            &q,
+            &cooperative,
+        );
+        assert_eq!(unknown.earliest_s, human.earliest_s);
     }
 
     /// Deterministic spread of plan inputs (free, glide, stop, queued, near the line).

@@ -514,7 +514,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 // Planner (controller `plan`)
 
 use crate::errors::{detach, CoreError};
-use ecorust_control::plan::{arrival, plan_all, plan_holds, Ahead, Plan, PlanInput, PlanSettings, QueueSettings, RateTable};
+use ecorust_control::plan::{arrival, plan_all, plan_holds, Ahead, Plan, PlanInput, PlanKind, PlanSettings, QueueSettings, RateTable};
 use std::collections::HashMap;
 
 /// A plan as Python sees it: `(kind, distances (m), speeds (m/s), arrival (s), CO2 (g))`.
@@ -548,6 +548,8 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "hold_s" => s.hold_s = value,
             "follower_weight" => s.follower_weight = value,
             "follower_count" => s.follower_count = value.max(0.0) as usize,
+            "cooperative" => s.cooperative = value != 0.0,
+            "leader_release" => s.leader_release = value != 0.0,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }
@@ -678,6 +680,22 @@ impl Planner {
                     controlled[r as usize] = true;
                 }
             }
+            // With `cooperative`, the planned crossing (s from now) of each controlled vehicle
+            // whose current plan glides or cruises through, from its last plan (plans made in
+            // this call are not seen by the others: every vehicle plans in parallel).
+            let mut planned_s = vec![f64::NAN; lanes];
+            if settings.cooperative {
+                for i in 0..n {
+                    if rows[i] < 0 {
+                        continue;
+                    }
+                    if let Some((plan, at, _)) = plans.get(&keys[i]) {
+                        if plan.kind != PlanKind::Stop && plan.arrival_s.is_finite() {
+                            planned_s[rows[i] as usize] = at + plan.arrival_s - now_s;
+                        }
+                    }
+                }
+            }
             // Which vehicles need a new plan, and their inputs.
             let mut todo = Vec::new();
             let mut inputs = Vec::new();
@@ -692,7 +710,7 @@ impl Planner {
                 let row = rows[i] as usize;
                 let ahead: Vec<Ahead> = (0..lanes)
                     .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row])
-                    .map(|j| Ahead { distance_m: distance[j], speed_mps: lane_speed[j] })
+                    .map(|j| Ahead { planned_s: planned_s[j], ..Ahead::detected(distance[j], lane_speed[j]) })
                     .collect();
                 let mut input = arrival(distance[row], speed[i], limit[i], table[i] as usize, &ahead, &window_rows[i], queue, settings);
                 if settings.follower_weight > 0.0 {
@@ -706,7 +724,7 @@ impl Planner {
                         .into_iter()
                         .take_while(|j| !controlled[*j])
                         .take(settings.follower_count)
-                        .map(|j| Ahead { distance_m: distance[j], speed_mps: lane_speed[j] })
+                        .map(|j| Ahead::detected(distance[j], lane_speed[j]))
                         .collect();
                 }
                 // Re-planning a vehicle whose situation has not changed would give its plan again.
@@ -731,7 +749,18 @@ impl Planner {
                     continue;
                 }
                 if let Some((plan, at, _)) = plans.get(&keys[i]) {
-                    accel[i] = plan.command(distance[rows[i] as usize], speed[i], now_s - at, settings);
+                    let row = rows[i] as usize;
+                    let mut elapsed = now_s - at;
+                    if settings.leader_release && plan.kind == PlanKind::Stop && elapsed < plan.release_s {
+                        // The vehicle directly ahead in its lane has moved off: start now.
+                        let leader = (0..lanes)
+                            .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row])
+                            .max_by(|&a, &b| distance[a].total_cmp(&distance[b]));
+                        if leader.is_some_and(|j| lane_speed[j] > queue.standing_mps && speed[i] <= queue.standing_mps) {
+                            elapsed = f64::INFINITY;
+                        }
+                    }
+                    accel[i] = plan.command(distance[row], speed[i], elapsed, settings);
                     kinds[i] = plan.kind.code();
                 }
             }

@@ -120,11 +120,25 @@ class HumanController(Controller):
 
 
 class GlosaController(Controller):
-    """SUMO's GLOSA device on the eco-driving vehicles (green-light optimal speed advisory)."""
+    """SUMO's GLOSA device on the eco-driving vehicles (green-light optimal speed advisory).
+
+    ``glosa:max_speedfactor=1.0,min_speed=5`` sets SUMO's ``--device.glosa.max-speedfactor``
+    (SUMO's default 1.1: an equipped vehicle may drive up to 10 % above the speed limit to make
+    a green) and ``--device.glosa.min-speed`` (default 5 m/s, the lowest advised coasting speed);
+    plain ``glosa`` keeps SUMO's defaults.
+    """
 
     name = "glosa"
     needs_observations = False
     sumo_device = "glosa"
+    OPTIONS = {"max_speedfactor": "--device.glosa.max-speedfactor", "min_speed": "--device.glosa.min-speed"}
+
+    def __init__(self, options: dict[str, float] | None = None):
+        self.options = dict(options or {})
+
+    def sumo_options(self) -> list[str]:
+        """SUMO command-line options of the device settings given in the spec."""
+        return [item for key, value in sorted(self.options.items()) for item in (self.OPTIONS[key], f"{value:g}")]
 
 
 class RandomController(Controller):
@@ -224,7 +238,27 @@ def _random(argument: str | None) -> Controller:
 
 
 register_controller("human", lambda argument: HumanController())
-register_controller("glosa", lambda argument: GlosaController())
+def _glosa(argument: str | None) -> Controller:
+    options: dict[str, float] = {}
+    for part in (argument or "").split(","):
+        if not part.strip():
+            continue
+        key, _, text = part.partition("=")
+        key = key.strip()
+        if key not in GlosaController.OPTIONS:
+            raise ConfigError(f"controller `glosa:{argument}`: unknown setting `{key}`; known: "
+                              f"{', '.join(sorted(GlosaController.OPTIONS))}")
+        try:
+            value = float(text)
+        except ValueError as error:
+            raise ConfigError(f"controller `glosa:{argument}`: `{key}` must be a number, got `{text}`") from error
+        if not (value >= 0.0 and value < float("inf")):
+            raise ConfigError(f"controller `glosa:{argument}`: `{key}` must be finite and ≥ 0, got {value}")
+        options[key] = value
+    return GlosaController(options)
+
+
+register_controller("glosa", _glosa)
 register_controller("random", _random)
 register_controller("constant", _constant)
 

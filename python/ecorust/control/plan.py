@@ -113,6 +113,19 @@ class PlanSettings:
     [0.21, 1.24] at 10 %, 0.47 % [−0.59, 1.63] against 1.36 % [0.37, 2.43] at 50 % adoption), so
     it is off by default (issue-13 note, session 5)."""
     follower_count: float = 5
+    cooperative: float = 1.0
+    """1 (default): a controlled vehicle ahead that plans to glide or cruise through is predicted to cross
+    the stop line when its plan says (V2V, or the roadside unit that plans every connected vehicle
+    of the approach), instead of as a human that queues and starts up ``startup_s`` after the
+    green onset. 0: the queue model for every vehicle ahead (the controller before session 6).
+    Measured on 20 real Salt Lake City intersections (3 seeds, 600 steps, peak, neuralmoves, 95 %
+    bootstrap): E at 100 % adoption 2.04 % against 0.89 %, throughput −2.6 % against −4.2 %
+    against human; at 20 % 1.00 % against 0.85 % (issue-13 note, session 6)."""
+    leader_release: float = 0.0
+    """1: a vehicle standing at its planned stop starts as soon as the vehicle directly ahead of it
+    in its lane moves off (as a human driver does), instead of at its planned release. Measured
+    with ``cooperative=1`` on the same 20 intersections at 100 %: no effect (E 2.04 %, throughput
+    −2.65 %), so it is off by default."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
@@ -121,6 +134,7 @@ class PlanSettings:
             "slack_s": self.slack, "allow_stop": self.allow_stop, "tau_s": self.tau, "accel_max": self.accel_max,
             "accel_min": self.accel_min, "departure_accel": self.departure_accel, "time_value_g_per_s": self.time_value,
             "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
+            "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
         }
 
 

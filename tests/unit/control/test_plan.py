@@ -184,3 +184,42 @@ def test_plan_with_followers_in_sumo_is_safe_deterministic_and_acts():
     assert controlled > 20 and violations == 0
     assert first.trajectories.equals(second.trajectories)
     assert not first.trajectories.equals(alone.trajectories)
+
+
+def test_cooperative_plan_in_sumo_is_safe_deterministic_and_acts():
+    # At full adoption the planned crossings of the controlled vehicles ahead replace the queue
+    # model's prediction for them (the default): no red-light crossing, the same trajectories for
+    # the same seed, and different ones from the queue model alone (else the option is inert).
+    scenario = _scenario()
+    first, violations, controlled = _drive("plan:leader_release=1", scenario)
+    second, _, _ = _drive("plan:leader_release=1", scenario)
+    alone, _, _ = _drive("plan:cooperative=0", scenario)
+    assert controlled > 100 and violations == 0
+    assert first.trajectories.equals(second.trajectories)
+    assert not first.trajectories.equals(alone.trajectories)
+
+
+def test_glosa_settings_reach_sumo_and_bad_ones_are_refused():
+    from ecorust.control import GlosaController
+
+    controller = get_controller("glosa:max_speedfactor=1.0,min_speed=4")
+    assert isinstance(controller, GlosaController)
+    assert controller.sumo_options() == ["--device.glosa.max-speedfactor", "1", "--device.glosa.min-speed", "4"]
+    assert get_controller("glosa").sumo_options() == []
+    with pytest.raises(ConfigError, match="max_speed"):
+        get_controller("glosa:max_speed=1")
+    with pytest.raises(ConfigError, match="must be a number"):
+        get_controller("glosa:min_speed=fast")
+
+
+def test_glosa_speed_factor_bounds_the_speed_in_sumo():
+    # SUMO's GLOSA may speed an equipped vehicle up to max_speedfactor × the limit to make a green
+    # (default 1.1); with 1.0 no vehicle exceeds the 13.9-m/s limit of the test approaches.
+    from ecorust.sumo import run
+
+    scenario = _scenario(steps=400)
+    capped = run(scenario, "glosa:max_speedfactor=1.0", seed=0, safety=False, score_emissions=False)
+    assert capped.trajectories.height > 0
+    assert capped.trajectories["speed"].max() <= 13.9 + 0.05
+    free = run(scenario, "glosa:max_speedfactor=1.3", seed=0, safety=False, score_emissions=False)
+    assert free.trajectories["speed"].max() > 13.9 + 0.5
