@@ -163,6 +163,11 @@ pub struct PlanSettings {
     /// lane moves off (faster than [`QueueSettings::standing_mps`]), as a human driver starts,
     /// instead of waiting for the planned release; the binding applies it.
     pub leader_release: bool,
+    /// Grams added to the stop profile's CO2 when choosing between gliding to the window and
+    /// stopping (0: the vehicle's own CO2 only; default 10): a price for what a standing start
+    /// costs the lane (a queue that discharges from rest clears fewer vehicles per green than
+    /// one that arrives moving).
+    pub stop_penalty_g: f64,
 }
 
 impl Default for PlanSettings {
@@ -185,6 +190,7 @@ impl Default for PlanSettings {
             follower_count: 5,
             cooperative: true,
             leader_release: false,
+            stop_penalty_g: 10.0,
         }
     }
 }
@@ -207,7 +213,9 @@ impl PlanSettings {
             && self.hold_s >= 0.0
             && self.hold_s.is_finite()
             && self.follower_weight.is_finite()
-            && self.follower_weight >= 0.0;
+            && self.follower_weight >= 0.0
+            && self.stop_penalty_g.is_finite()
+            && self.stop_penalty_g >= 0.0;
         if ok {
             Ok(())
         } else {
@@ -890,7 +898,7 @@ fn plan_with(
         // Pruning by the stop's own CO2 would drop the glides the followers' cost may favour.
         let bound = stop
             .as_ref()
-            .map(|p| p.co2_g)
+            .map(|p| p.co2_g + s.stop_penalty_g)
             .filter(|c| c.is_finite() && !with_followers);
         let lower = bound.map(|_| {
             let capped: Vec<f64> = (0..n)
@@ -985,7 +993,11 @@ fn plan_with(
             } else {
                 (g.co2_g, p.co2_g)
             };
-            Ok(if own_p < own_g { p } else { g })
+            Ok(if own_p + s.stop_penalty_g < own_g {
+                p
+            } else {
+                g
+            })
         }
         (Some(g), None) => Ok(g),
         (None, Some(p)) => Ok(p),
@@ -1661,16 +1673,45 @@ mod tests {
         ego.followers = (1..=4)
             .map(|k| Ahead::detected(60.0 + 20.0 * k as f64, 8.0))
             .collect();
-        let alone = plan_vehicle(&ego, &[table()], &PlanSettings::default())
-            .unwrap_or_else(|_| unreachable!());
+        // Without the stop penalty (the choice here is between own and followers' CO2 only).
+        let own = PlanSettings {
+            stop_penalty_g: 0.0,
+            ..PlanSettings::default()
+        };
+        let alone = plan_vehicle(&ego, &[table()], &own).unwrap_or_else(|_| unreachable!());
         let platoon = PlanSettings {
             follower_weight: 1.0,
-            ..PlanSettings::default()
+            ..own
         };
         let with = plan_vehicle(&ego, &[table()], &platoon).unwrap_or_else(|_| unreachable!());
         assert_eq!(alone.kind, PlanKind::Stop);
         assert_eq!(with.kind, PlanKind::Glide);
         assert!(with.arrival_s >= 30.0 - 1e-6 && with.arrival_s <= 60.0);
+    }
+
+    #[test]
+    fn the_stop_penalty_turns_a_stop_into_a_glide_only_beyond_the_difference() {
+        // The case above alone: the stop wins by the difference of the two profiles' own CO2
+        // (≈ 6 g). A penalty below that difference keeps the stop; one clearly above it gives
+        // the glide. (Not "just above": the timed DP's branch and bound prunes against the
+        // stop's CO2 + penalty with a bound that is exact only up to its time bins, here ≈ 2 g.)
+        let mut ego = input(60.0, 8.0, 30.0);
+        ego.latest_s = 60.0;
+        let (glide, stop) = (forced(&ego, false), forced(&ego, true));
+        let gap = glide.co2_g - stop.co2_g;
+        assert!(gap > 1.0, "{gap}");
+        let with = |penalty: f64| {
+            let s = PlanSettings {
+                stop_penalty_g: penalty,
+                ..PlanSettings::default()
+            };
+            plan_vehicle(&ego, &[table()], &s).unwrap_or_else(|_| unreachable!())
+        };
+        assert_eq!(with(0.0).kind, PlanKind::Stop);
+        assert_eq!(with(gap - 0.5).kind, PlanKind::Stop);
+        let glides = with(gap + 3.0);
+        assert_eq!(glides.kind, PlanKind::Glide);
+        assert!((glides.co2_g - glide.co2_g).abs() < 1e-6 * glide.co2_g.max(1.0));
     }
 
     #[test]

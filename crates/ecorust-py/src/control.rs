@@ -550,6 +550,7 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "follower_count" => s.follower_count = value.max(0.0) as usize,
             "cooperative" => s.cooperative = value != 0.0,
             "leader_release" => s.leader_release = value != 0.0,
+            "stop_penalty_g" => s.stop_penalty_g = value,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }

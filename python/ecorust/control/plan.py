@@ -113,6 +113,15 @@ class PlanSettings:
     [0.21, 1.24] at 10 %, 0.47 % [−0.59, 1.63] against 1.36 % [0.37, 2.43] at 50 % adoption), so
     it is off by default (issue-13 note, session 5)."""
     follower_count: float = 5
+    stop_penalty: float = 10.0
+    """Grams added to the stop profile's CO2 in the glide-vs-stop choice (0: the vehicle's own CO2
+    only): a price for the standing start, which clears fewer vehicles per green than a queue that
+    arrives moving. Chosen on the even-numbered 20 of the 40 Salt Lake City intersections (3
+    seeds, 600 steps, peak, neuralmoves, 95 % bootstrap): E at 100 % adoption 2.04 / 2.93 / 2.94 /
+    3.14 / 2.28 % for 0 / 10 / 15 / 20 / 30 g (throughput against human −2.6 / +0.3 / +1.6 / +2.4 /
+    +2.7 %), at 20 % 1.00 / 1.17 / 0.94 / 0.78 % for 0 / 10 / 15 / 20 g; 10 g is best at 20 % and
+    within 0.2 points of the best at 100 %. The 40-intersection run (issue-13 note, session 6)
+    reports the odd-numbered 20 apart, as held out."""
     cooperative: float = 1.0
     """1 (default): a controlled vehicle ahead that plans to glide or cruise through is predicted to cross
     the stop line when its plan says (V2V, or the roadside unit that plans every connected vehicle
@@ -135,6 +144,7 @@ class PlanSettings:
             "accel_min": self.accel_min, "departure_accel": self.departure_accel, "time_value_g_per_s": self.time_value,
             "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
+            "stop_penalty_g": self.stop_penalty,
         }
 
 

@@ -174,29 +174,26 @@ def test_a_run_is_labelled_by_the_controller_spec_it_was_asked_for():
     assert run(scenario, "human", seed=0, safety=False, score_emissions=False).controller == "human"
 
 
-def test_plan_with_followers_in_sumo_is_safe_deterministic_and_acts():
-    # The platoon option at partial adoption: still no red-light crossing, the same trajectories
-    # for the same seed, and the followers' cost changes some choices (else the option is inert).
-    scenario = _scenario(penetration=0.3)
-    first, violations, controlled = _drive("plan:followers=1", scenario)
-    second, _, _ = _drive("plan:followers=1", scenario)
-    alone, _, _ = _drive("plan", scenario)
-    assert controlled > 20 and violations == 0
+def _option_is_safe_deterministic_and_acts(spec, without, scenario, min_controlled):
+    """``spec`` in SUMO: no red-light crossing, the same trajectories for the same seed, and other
+    trajectories than ``without`` (else the option is inert)."""
+    first, violations, controlled = _drive(spec, scenario)
+    second, _, _ = _drive(spec, scenario)
+    alone, _, _ = _drive(without, scenario)
+    assert controlled > min_controlled and violations == 0
     assert first.trajectories.equals(second.trajectories)
     assert not first.trajectories.equals(alone.trajectories)
+
+
+def test_plan_with_followers_in_sumo_is_safe_deterministic_and_acts():
+    # The platoon option at partial adoption: the followers' cost changes some choices.
+    _option_is_safe_deterministic_and_acts("plan:followers=1", "plan", _scenario(penetration=0.3), 20)
 
 
 def test_cooperative_plan_in_sumo_is_safe_deterministic_and_acts():
     # At full adoption the planned crossings of the controlled vehicles ahead replace the queue
-    # model's prediction for them (the default): no red-light crossing, the same trajectories for
-    # the same seed, and different ones from the queue model alone (else the option is inert).
-    scenario = _scenario()
-    first, violations, controlled = _drive("plan:leader_release=1", scenario)
-    second, _, _ = _drive("plan:leader_release=1", scenario)
-    alone, _, _ = _drive("plan:cooperative=0", scenario)
-    assert controlled > 100 and violations == 0
-    assert first.trajectories.equals(second.trajectories)
-    assert not first.trajectories.equals(alone.trajectories)
+    # model's prediction for them (the default), against the queue model alone.
+    _option_is_safe_deterministic_and_acts("plan:leader_release=1", "plan:cooperative=0", _scenario(), 100)
 
 
 def test_glosa_settings_reach_sumo_and_bad_ones_are_refused():
