@@ -23,6 +23,11 @@ of the stop line, plus what a roadside unit's detection gives):
 - With ``followers`` > 0 (the platoon option): the distance and speed of the vehicles behind it
   in its lane, from the same detection, to predict how the human drivers behind would follow
   each candidate profile.
+- With ``cooperative`` (default): the planned stop-line crossing time of each controlled vehicle
+  ahead in its lane whose current plan glides or cruises through — what V2V (SAE J2735 BSM with
+  path intent) or the roadside unit that plans every connected vehicle of the approach knows.
+  It replaces the queue model's prediction for that vehicle (a human that queues and starts
+  ``startup_s`` after the green onset).
 - Nothing else: no future arrivals, no other lanes, no turning intentions of others.
 
 The queue model and the DP are documented in the Rust module (``crates/ecorust-control/src/plan.rs``).
@@ -39,6 +44,13 @@ its plan in between (planned speed at its current distance plus a correction wit
 6 s) when they still hold — the arrival window and the release from a stop moved by less than
 the time bin, the place to stop by less than 1 m, the vehicle within one speed step of its
 planned speed — since re-planning would give the same profile; this halves the plans made.
+
+The glide-vs-stop choice adds ``stop_penalty`` (default 10 g) to the stop profile's CO2: a
+standing start costs the lane capacity (a queue that arrives moving clears more vehicles per
+green), which the vehicle's own CO2 does not see. Measured on the 40 real Salt Lake City
+intersections (5 seeds × 1,500 steps, peak, neuralmoves, 95 % bootstrap over intersections), the
+two together move ``plan`` at 100 % adoption from −0.0 % [−1.5, 1.4] to 2.95 % [0.64, 5.44] and
+at 20 % from 1.0 % [0.4, 1.7] to 1.34 % [0.50, 2.26] (issue-13 note, session 6).
 
 Controller spec: ``plan`` or ``plan:suite=NAME,temperature=20,humidity=50,replan=2,...`` (any
 field of :class:`PlanSettings`). The suite must be the one the run is scored with (the CLI and
