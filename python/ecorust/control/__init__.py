@@ -237,7 +237,6 @@ def _random(argument: str | None) -> Controller:
         raise ConfigError(f"controller `random:{argument}`: seed must be an integer") from error
 
 
-register_controller("human", lambda argument: HumanController())
 def _glosa(argument: str | None) -> Controller:
     options: dict[str, float] = {}
     for part in (argument or "").split(","):
@@ -258,6 +257,7 @@ def _glosa(argument: str | None) -> Controller:
     return GlosaController(options)
 
 
+register_controller("human", lambda argument: HumanController())
 register_controller("glosa", _glosa)
 register_controller("random", _random)
 register_controller("constant", _constant)
