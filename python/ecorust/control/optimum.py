@@ -154,7 +154,8 @@ def per_vehicle_optimum(
     temperature, humidity
         Condition of the rate table.
     settings
-        Planner settings (default :class:`~ecorust.control.plan.PlanSettings`).
+        Planner settings (default :class:`~ecorust.control.plan.PlanSettings` with
+        ``stop_penalty=0``: the optimum minimises CO2 alone).
     step_s
         The run's step length (s).
 
@@ -171,7 +172,9 @@ def per_vehicle_optimum(
     from ecorust.emissions import load_suite
 
     loaded = load_suite(suite) if isinstance(suite, str) else suite
-    settings = settings or PlanSettings(suite=getattr(loaded, "name", str(suite)), temperature=temperature, humidity=humidity)
+    # The optimum prices CO2 alone: no stop penalty (the online planner's price on a standing start).
+    settings = settings or PlanSettings(suite=getattr(loaded, "name", str(suite)), temperature=temperature, humidity=humidity,
+                                        stop_penalty=0.0)
     vehicles = result.vehicles
     if not vehicles.height or "complete" not in vehicles.columns:
         return pl.DataFrame()

@@ -70,6 +70,13 @@ def test_optimum_on_a_real_human_run():
     summary = optimum_summary(frame)
     assert math.isfinite(summary["saving_pct"])
     assert per_vehicle_optimum(result).equals(frame)  # deterministic
+    # The optimum minimises CO2 alone: the online planner's stop penalty is off in it, and a
+    # penalty can only make its profiles dearer in total.
+    from ecorust.control.plan import PlanSettings
+
+    assert per_vehicle_optimum(result, settings=PlanSettings(stop_penalty=0.0)).equals(frame)
+    penalised = per_vehicle_optimum(result, settings=PlanSettings(stop_penalty=60.0))
+    assert penalised["optimum_g"].sum() >= frame["optimum_g"].sum() * (1 - 1e-3)
 
 
 def test_best_known_profile_is_never_worse_than_the_human_one():
