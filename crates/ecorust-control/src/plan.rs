@@ -10,7 +10,10 @@
 //!    of the queue crosses `startup_s` after the green onset). The ego's earliest crossing time
 //!    follows by the same rule with its own (controller) acceleration; the window closes at the
 //!    end of that green minus `green_margin_s`. The number of vehicles predicted to be standing
-//!    in the queue when the ego's green begins gives the place where the ego would stop.
+//!    in the queue when the ego's green begins gives the place where the ego would stop. With
+//!    `cooperative` (default), a controlled vehicle ahead whose plan glides or cruises through is
+//!    predicted to cross when its plan says instead (its planned time, no earlier than the one
+//!    ahead of it allows, inside a green).
 //! 2. **Speed profile** ([`plan_vehicle`]): dynamic programming over a (distance, speed) grid,
 //!    from the current speed to the stop line and on over a departure stretch at whose end the
 //!    vehicle is at the speed limit. A transition between grid speeds over one distance stage has
@@ -20,7 +23,8 @@
 //!    stop-line crossing is no earlier than the window opens (Lagrangian relaxation of the
 //!    arrival-time constraint: the arrival time does not increase with `λ`). Stopping is the
 //!    alternative: come to rest at the queue tail, idle until released, start again, depart; its
-//!    CO2 is compared with the glide's and the cheaper profile is kept.
+//!    CO2 plus `stop_penalty_g` (default 10 g: what a standing start costs the lane) is compared
+//!    with the glide's and the cheaper profile is kept.
 //! 3. **Command** ([`Plan::command`]): the planned speed at the vehicle's current distance and
 //!    the stage's acceleration, with a proportional correction toward the planned speed.
 //!
