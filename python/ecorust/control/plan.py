@@ -129,10 +129,12 @@ class PlanSettings:
     """Grams added to the stop profile's CO2 in the glide-vs-stop choice (0: the vehicle's own CO2
     only): a price for the standing start, which clears fewer vehicles per green than a queue that
     arrives moving. Chosen on the even-numbered 20 of the 40 Salt Lake City intersections (3
-    seeds, 600 steps, peak, neuralmoves, 95 % bootstrap): E at 100 % adoption 2.04 / 2.93 / 2.94 /
-    3.14 / 2.28 % for 0 / 10 / 15 / 20 / 30 g (throughput against human −2.6 / +0.3 / +1.6 / +2.4 /
-    +2.7 %), at 20 % 1.00 / 1.17 / 0.94 / 0.78 % for 0 / 10 / 15 / 20 g; 10 g is best at 20 % and
-    within 0.2 points of the best at 100 %. The 40-intersection run (issue-13 note, session 6)
+    seeds, 600 steps, peak, neuralmoves, 95 % bootstrap over intersections): E at 100 % adoption
+    2.04 % [0.44, 3.67] / 2.93 % [0.65, 5.06] / 2.94 % [0.52, 5.38] / 3.14 % [0.62, 5.49] /
+    2.28 % [−0.37, 4.88] for 0 / 10 / 15 / 20 / 30 g (throughput against human −2.6 / +0.3 / +1.6 /
+    +2.4 / +2.7 %), at 20 % 1.00 % [0.30, 1.76] / 1.17 % [0.25, 2.15] / 0.94 % [−0.02, 2.06] /
+    0.78 % [−0.28, 1.95] for 0 / 10 / 15 / 20 g; 10 g is best at 20 % and within 0.2 points of the
+    best at 100 % (the intervals all overlap). The 40-intersection run (issue-13 note, session 6)
     reports the odd-numbered 20 apart, as held out."""
     cooperative: float = 1.0
     """1 (default): a controlled vehicle ahead that plans to glide or cruise through is predicted to cross
@@ -140,13 +142,14 @@ class PlanSettings:
     of the approach), instead of as a human that queues and starts up ``startup_s`` after the
     green onset. 0: the queue model for every vehicle ahead (the controller before session 6).
     Measured on 20 real Salt Lake City intersections (3 seeds, 600 steps, peak, neuralmoves, 95 %
-    bootstrap): E at 100 % adoption 2.04 % against 0.89 %, throughput −2.6 % against −4.2 %
-    against human; at 20 % 1.00 % against 0.85 % (issue-13 note, session 6)."""
+    bootstrap over intersections): E at 100 % adoption 2.04 % [0.44, 3.67] against 0.89 % [−0.35,
+    2.18], throughput −2.6 % against −4.2 % against human; at 20 % 1.00 % [0.30, 1.76] against
+    0.85 % [0.19, 1.63] (issue-13 note, session 6)."""
     leader_release: float = 0.0
     """1: a vehicle standing at its planned stop starts as soon as the vehicle directly ahead of it
     in its lane moves off (as a human driver does), instead of at its planned release. Measured
-    with ``cooperative=1`` on the same 20 intersections at 100 %: no effect (E 2.04 %, throughput
-    −2.65 %), so it is off by default."""
+    with ``cooperative=1`` on the same 20 intersections at 100 % (neuralmoves): no effect (E 2.04 %
+    with and without it, throughput −2.65 / −2.61 %), so it is off by default."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
