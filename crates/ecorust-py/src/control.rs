@@ -697,6 +697,9 @@ impl Planner {
                     }
                 }
             }
+            // Whether approach vehicle `j` is ahead of the one at `row`: same lane, closer to the
+            // stop line.
+            let ahead_of = |j: usize, row: usize| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row];
             // Which vehicles need a new plan, and their inputs.
             let mut todo = Vec::new();
             let mut inputs = Vec::new();
@@ -710,7 +713,7 @@ impl Planner {
                 }
                 let row = rows[i] as usize;
                 let ahead: Vec<Ahead> = (0..lanes)
-                    .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row])
+                    .filter(|&j| ahead_of(j, row))
                     .map(|j| Ahead { planned_s: planned_s[j], ..Ahead::detected(distance[j], lane_speed[j]) })
                     .collect();
                 let mut input = arrival(distance[row], speed[i], limit[i], table[i] as usize, &ahead, &window_rows[i], queue, settings);
@@ -755,7 +758,7 @@ impl Planner {
                     if settings.leader_release && plan.kind == PlanKind::Stop && elapsed < plan.release_s {
                         // The vehicle directly ahead in its lane has moved off: start now.
                         let leader = (0..lanes)
-                            .filter(|&j| j != row && lane_key[j] == lane_key[row] && distance[j] < distance[row])
+                            .filter(|&j| ahead_of(j, row))
                             .max_by(|&a, &b| distance[a].total_cmp(&distance[b]));
                         if leader.is_some_and(|j| lane_speed[j] > queue.standing_mps && speed[i] <= queue.standing_mps) {
                             elapsed = f64::INFINITY;
