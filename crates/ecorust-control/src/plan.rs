@@ -578,9 +578,12 @@ fn timed(
         offset[i + 1] = offset[i] + n * width[i];
     }
     let total = offset[stages];
-    let mut cost = vec![INF; total];
-    let mut time = vec![0.0; total];
-    let mut back = vec![u32::MAX; total];
+    let mut cost = vec![INF; total + 1];
+    let mut time = vec![0.0; total + 1];
+    let mut back = vec![u32::MAX; total + 1];
+    // The finite labels of one source row: (cell, CO2, time).
+    let mut labels: Vec<(usize, f64, f64)> =
+        Vec::with_capacity(width.iter().max().copied().unwrap_or(0));
     // Cell of node i (0-based layer), speed b, time t; None outside the layer's window.
     let cell = |i: usize, b: usize, t: f64| -> Option<usize> {
         let k = (t * inverse) as usize;
@@ -602,33 +605,49 @@ fn timed(
             }
         }
     }
+    // Every cell of layer i receives its labels in the order of their source (speed a, then
+    // bin): looping over the target speed b before the source bin visits them in that order
+    // too, and a source row's labels come in increasing time (one per bin), so that the first
+    // one too late for the window ends the row.
     for i in 1..stages {
         let slack = remaining(i + 1);
+        let (from_offset, from_width) = (offset[i - 1], width[i - 1]);
+        let (to_offset, to_width, to_low) = (offset[i], width[i], low[i]);
+        // Layer i - 1 is read and layer i written.
+        let (cost_from, cost_to) = cost.split_at_mut(to_offset);
+        let (time_from, time_to) = time.split_at_mut(to_offset);
+        let back_to = &mut back[to_offset..];
+        // The last cell of the arrays takes the labels that lose (a write without a branch).
+        let spare = back_to.len() - 1;
         for a in 0..n {
+            let row = from_offset + a * from_width;
+            labels.clear();
+            labels.extend(
+                (row..row + from_width)
+                    .filter(|&from| cost_from[from].is_finite())
+                    .map(|from| (from, cost_from[from], time_from[from])),
+            );
             let (lo, hi) = st.range[a];
-            for k in 0..width[i - 1] {
-                let from = offset[i - 1] + a * width[i - 1] + k;
-                let c = cost[from];
-                if !c.is_finite() {
-                    continue;
-                }
-                let t = time[from];
-                for b in lo..hi {
-                    let t2 = t + st.dt[a * n + b];
+            for b in lo..hi {
+                let (dt, co2) = (st.dt[a * n + b], st.co2[a * n + b]);
+                for &(from, c, t) in &labels {
+                    let t2 = t + dt;
                     if t2 + slack > latest {
-                        continue;
+                        break;
                     }
-                    let c2 = c + st.co2[a * n + b];
+                    let c2 = c + co2;
                     if hopeless(i, b, c2, t2) {
                         continue;
                     }
-                    if let Some(at) = cell(i, b, t2) {
-                        if c2 < cost[at] {
-                            cost[at] = c2;
-                            time[at] = t2;
-                            back[at] = from as u32;
-                        }
+                    let bin = (t2 * inverse) as usize;
+                    if bin < to_low || bin >= to_low + to_width {
+                        continue;
                     }
+                    let at = b * to_width + (bin - to_low);
+                    let at = std::hint::select_unpredictable(c2 < cost_to[at], at, spare);
+                    cost_to[at] = c2;
+                    time_to[at] = t2;
+                    back_to[at] = from as u32;
                 }
             }
         }
