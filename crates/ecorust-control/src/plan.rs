@@ -91,11 +91,23 @@ impl RateTable {
 
     /// Rate (g/s) at speed `v` (m/s) and acceleration `a` (m/s²).
     pub fn rate(&self, v: f64, a: f64) -> f64 {
-        let x = (v / self.speed_step).clamp(0.0, (self.speeds - 1) as f64);
+        self.rate_in(v, self.accel_cell(a))
+    }
+
+    /// The acceleration column left of `a` and the weight of the one right of it.
+    fn accel_cell(&self, a: f64) -> (usize, f64) {
         let y = ((a - self.accel_min) / self.accel_step).clamp(0.0, (self.accels - 1) as f64);
-        let i = (x.floor() as usize).min(self.speeds - 2);
-        let j = (y.floor() as usize).min(self.accels - 2);
-        let (fx, fy) = (x - i as f64, y - j as f64);
+        // y ≥ 0: truncation is the floor.
+        let j = (y as usize).min(self.accels - 2);
+        (j, y - j as f64)
+    }
+
+    /// [`RateTable::rate`] at speed `v` in the acceleration cell `(j, fy)` of
+    /// [`RateTable::accel_cell`].
+    fn rate_in(&self, v: f64, (j, fy): (usize, f64)) -> f64 {
+        let x = (v / self.speed_step).clamp(0.0, (self.speeds - 1) as f64);
+        let i = (x as usize).min(self.speeds - 2);
+        let fx = x - i as f64;
         let at = |i: usize, j: usize| self.values[i * self.accels + j];
         (1.0 - fx) * ((1.0 - fy) * at(i, j) + fy * at(i, j + 1))
             + fx * ((1.0 - fy) * at(i + 1, j) + fy * at(i + 1, j + 1))
@@ -409,8 +421,12 @@ fn transition(
         return None;
     }
     let dt = 2.0 * ds / (va + vb);
-    let co2 =
-        dt * (table.rate(va, a) + 4.0 * table.rate(0.5 * (va + vb), a) + table.rate(vb, a)) / 6.0;
+    let cell = table.accel_cell(a);
+    let co2 = dt
+        * (table.rate_in(va, cell)
+            + 4.0 * table.rate_in(0.5 * (va + vb), cell)
+            + table.rate_in(vb, cell))
+        / 6.0;
     Some((co2, dt))
 }
 
