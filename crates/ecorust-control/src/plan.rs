@@ -565,9 +565,16 @@ fn timed(
     // The rest also takes at least until the window opens, at no less than the lowest rate of a
     // moving vehicle (`floor`, g/s), and ends with a departure of at least `min_departure` g.
     let (bound, lower, floor, min_departure) = prune.unwrap_or((INF, &[], 0.0, 0.0));
-    let hopeless = |layer: usize, b: usize, c: f64, t: f64| {
-        bound.is_finite()
-            && c + lower[layer * n + b].max(floor * (earliest - t) + min_departure) >= bound
+    // The lower bound of the rest from (layer, speed b), looked up once per target speed.
+    let rest_at = |layer: usize, b: usize| {
+        if bound.is_finite() {
+            lower[layer * n + b]
+        } else {
+            INF
+        }
+    };
+    let hopeless = |rest: f64, c: f64, t: f64| {
+        bound.is_finite() && c + rest.max(floor * (earliest - t) + min_departure) >= bound
     };
     // Bins of `time_step_s`, widened for far-off windows so that a layer has at most
     // `MAX_TIME_BINS` (a crossing 100 s away is planned to 2.5 s; re-planning refines it as the
@@ -610,7 +617,7 @@ fn timed(
     };
     for (b, item) in first.iter().enumerate() {
         if let Some((c, t)) = *item {
-            if t + remaining(1) > latest || hopeless(0, b, c, t) {
+            if t + remaining(1) > latest || hopeless(rest_at(0, b), c, t) {
                 continue;
             }
             if let Some(at) = cell(0, b, t) {
@@ -645,21 +652,25 @@ fn timed(
             );
             let (lo, hi) = st.range[a];
             for b in lo..hi {
-                let (dt, co2) = (st.dt[a * n + b], st.co2[a * n + b]);
+                let (dt, co2, rest) = (st.dt[a * n + b], st.co2[a * n + b], rest_at(i, b));
+                let row_b = b * to_width;
                 for &(from, c, t) in &labels {
                     let t2 = t + dt;
                     if t2 + slack > latest {
                         break;
                     }
                     let c2 = c + co2;
-                    if hopeless(i, b, c2, t2) {
+                    if hopeless(rest, c2, t2) {
                         continue;
                     }
-                    let bin = (t2 * inverse) as usize;
-                    if bin < to_low || bin >= to_low + to_width {
+                    // The bin as `(t2 * inverse) as usize` for any below 2^63 (t2 > 0), without
+                    // the costlier conversion to u64; one below the layer's first wraps past
+                    // its width.
+                    let k = (((t2 * inverse) as i64).max(0) as usize).wrapping_sub(to_low);
+                    if k >= to_width {
                         continue;
                     }
-                    let at = b * to_width + (bin - to_low);
+                    let at = row_b + k;
                     let at = std::hint::select_unpredictable(c2 < cost_to[at], at, spare);
                     cost_to[at] = c2;
                     time_to[at] = t2;
