@@ -115,13 +115,16 @@ impl RateTable {
 
     /// Lowest rate of a moving vehicle (speeds above 0) within the acceleration bounds.
     pub fn min_rate(&self, accel_min: f64, accel_max: f64) -> f64 {
+        let columns: Vec<usize> = (0..self.accels)
+            .filter(|&j| {
+                let a = self.accel_min + j as f64 * self.accel_step;
+                a >= accel_min - 1e-9 && a <= accel_max + 1e-9
+            })
+            .collect();
         let mut low = INF;
         for i in 1..self.speeds {
-            for j in 0..self.accels {
-                let a = self.accel_min + j as f64 * self.accel_step;
-                if a >= accel_min - 1e-9 && a <= accel_max + 1e-9 {
-                    low = low.min(self.values[i * self.accels + j]);
-                }
+            for &j in &columns {
+                low = low.min(self.values[i * self.accels + j]);
             }
         }
         if low.is_finite() {
