@@ -18,10 +18,13 @@
 //!    from the current speed to the stop line and on over a departure stretch at whose end the
 //!    vehicle is at the speed limit. A transition between grid speeds over one distance stage has
 //!    constant acceleration; its cost is the suite's CO2 rate ([`RateTable`], Simpson's rule in
-//!    time) times its duration, plus `λ` times its duration. The departure uses the fixed value of
-//!    time `time_value_g_per_s`; on the approach, `λ` is searched by bisection so that the
-//!    stop-line crossing is no earlier than the window opens (Lagrangian relaxation of the
-//!    arrival-time constraint: the arrival time does not increase with `λ`). Stopping is the
+//!    time) times its duration. The departure and a first, time-free pass over the approach
+//!    charge the value of time `time_value_g_per_s` per second; when that pass crosses inside
+//!    the arrival window it is the plan (a free approach). Otherwise a forward DP over
+//!    (distance stage, speed, time bin) ([`timed`]) finds the cheapest approach that crosses in
+//!    the window (each cell keeps its cheapest label with its exact time; crossings later than
+//!    the window's opening are charged the value of time), pruned by a lower bound on the CO2
+//!    still to come when a stop profile is known to be cheaper. Stopping is the
 //!    alternative: come to rest at the queue tail, idle until released, start again, depart; its
 //!    CO2 plus `stop_penalty_g` (default 10 g: what a standing start costs the lane) is compared
 //!    with the glide's and the cheaper profile is kept.
@@ -132,11 +135,6 @@ impl RateTable {
         } else {
             0.0
         }
-    }
-
-    /// Largest rate of the table (scales the bisection bracket).
-    pub fn max_rate(&self) -> f64 {
-        self.values.iter().copied().fold(0.0, f64::max)
     }
 }
 
