@@ -42,7 +42,7 @@ silently. Other code adds prefixes with :func:`register_controller`; then
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
 import numpy as np
@@ -57,6 +57,7 @@ __all__ = [
     "RandomController",
     "ConstantController",
     "register_controller",
+    "parse_settings_spec",
     "get_controller",
     "available_controllers",
     "FEATURES",
@@ -106,6 +107,10 @@ class Controller:
             SUMO ids of the rows (for stateful controllers).
         """
         return np.full(len(observations), np.nan)
+
+    def sumo_options(self) -> list[str]:
+        """Extra SUMO command-line options this controller needs (``[]``: none)."""
+        return []
 
     def __repr__(self) -> str:
         return f"<controller {self.name}>"
@@ -169,6 +174,48 @@ class ConstantController(Controller):
 
     def act(self, observations: np.ndarray, vehicle_ids: Sequence[str]) -> np.ndarray:
         return np.full(len(observations), self.acceleration_mps2)
+
+
+def parse_settings_spec(controller: str, argument: str | None, known: Collection[str],
+                        text: Collection[str] = ()) -> dict[str, Any]:
+    """``"a=1,b=2.5"`` → ``{"a": 1.0, "b": 2.5}``: the settings part of a controller spec.
+
+    The one parser of ``name=value,…`` settings (``plan:…``, ``anticipate:…``, ``glosa:…``):
+    every name must be in ``known``; the values of names in ``text`` are kept as stripped strings,
+    all others must be finite numbers. Empty parts (``"a=1,"``) are skipped. Checks that are
+    particular to a controller (ranges) come after it, in the controller's own code.
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, a value that is not a number, or one that is not finite; the message
+        names the controller spec and the setting, and lists the known names.
+
+    Examples
+    --------
+    >>> parse_settings_spec("plan", "suite=study, replan=1", {"suite", "replan"}, text={"suite"})
+    {'suite': 'study', 'replan': 1.0}
+    """
+    values: dict[str, Any] = {}
+    for part in (argument or "").split(","):
+        if not part.strip():
+            continue
+        name, _, value = part.partition("=")
+        name = name.strip()
+        if name not in known:
+            raise ConfigError(f"controller `{controller}:{argument}`: unknown setting `{name}`; known: "
+                              f"{', '.join(sorted(known))}")
+        if name in text:
+            values[name] = value.strip()
+            continue
+        try:
+            number = float(value)
+        except ValueError as error:
+            raise ConfigError(f"controller `{controller}:{argument}`: `{name}` must be a number, got `{value}`") from error
+        if not math.isfinite(number):
+            raise ConfigError(f"controller `{controller}:{argument}`: `{name}` must be finite, got `{value}`")
+        values[name] = number
+    return values
 
 
 Factory = Callable[[str | None], Controller]
@@ -238,22 +285,10 @@ def _random(argument: str | None) -> Controller:
 
 
 def _glosa(argument: str | None) -> Controller:
-    options: dict[str, float] = {}
-    for part in (argument or "").split(","):
-        if not part.strip():
-            continue
-        key, _, text = part.partition("=")
-        key = key.strip()
-        if key not in GlosaController.OPTIONS:
-            raise ConfigError(f"controller `glosa:{argument}`: unknown setting `{key}`; known: "
-                              f"{', '.join(sorted(GlosaController.OPTIONS))}")
-        try:
-            value = float(text)
-        except ValueError as error:
-            raise ConfigError(f"controller `glosa:{argument}`: `{key}` must be a number, got `{text}`") from error
-        if not (value >= 0.0 and value < float("inf")):
+    options = parse_settings_spec("glosa", argument, GlosaController.OPTIONS)
+    for key, value in options.items():
+        if value < 0.0:
             raise ConfigError(f"controller `glosa:{argument}`: `{key}` must be finite and ≥ 0, got {value}")
-        options[key] = value
     return GlosaController(options)
 
 

@@ -67,7 +67,7 @@ from typing import Any
 
 import numpy as np
 
-from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES, Controller
+from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES, Controller, parse_settings_spec
 from ecorust.exceptions import ConfigError, SimulationError
 
 __all__ = ["PlanSettings", "PlanController", "parse_plan", "rate_tables", "QUEUE", "plan_single"]
@@ -165,25 +165,8 @@ class PlanSettings:
 
 def parse_plan(argument: str | None) -> PlanSettings:
     """``"suite=neuralmoves,replan=1"`` → :class:`PlanSettings` (:class:`ConfigError` on bad input)."""
-    if not argument:
-        return PlanSettings()
-    known = {field.name: field.type for field in fields(PlanSettings)}
-    values: dict[str, Any] = {}
-    for part in argument.split(","):
-        name, _, text = part.partition("=")
-        name = name.strip()
-        if name not in known:
-            raise ConfigError(f"controller `plan:{argument}`: unknown setting `{name}`; known: {', '.join(sorted(known))}")
-        if name == "suite":
-            values[name] = text.strip()
-            continue
-        try:
-            values[name] = float(text)
-        except ValueError as error:
-            raise ConfigError(f"controller `plan:{argument}`: `{name}` must be a number, got `{text}`") from error
-        if not math.isfinite(values[name]):
-            raise ConfigError(f"controller `plan:{argument}`: `{name}` must be finite")
-    return PlanSettings(**values)
+    known = {field.name for field in fields(PlanSettings)}
+    return PlanSettings(**parse_settings_spec("plan", argument, known, text={"suite"}))
 
 
 _TABLES: dict[tuple, np.ndarray] = {}

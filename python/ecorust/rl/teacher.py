@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES, Controller
+from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES, Controller, parse_settings_spec
 from ecorust.exceptions import ConfigError
 
 __all__ = [
@@ -164,19 +164,7 @@ class AnticipationController(Controller):
 
 def parse_settings(argument: str | None) -> AnticipationSettings:
     """``"a_up=1.2,lead=3"`` → settings (unknown names or non-numbers raise :class:`ConfigError`)."""
-    if not argument:
-        return AnticipationSettings()
-    values: dict[str, float] = {}
-    known = set(AnticipationSettings.__dataclass_fields__)
-    for part in argument.split(","):
-        name, _, text = part.partition("=")
-        name = name.strip()
-        if name not in known:
-            raise ConfigError(f"controller `anticipate:{argument}`: unknown setting `{name}`; known: {', '.join(sorted(known))}")
-        try:
-            values[name] = float(text)
-        except ValueError as error:
-            raise ConfigError(f"controller `anticipate:{argument}`: `{name}` must be a number, got `{text}`") from error
+    values = parse_settings_spec("anticipate", argument, AnticipationSettings.__dataclass_fields__)
     settings = AnticipationSettings(**values)
     settings.validate()
     return settings

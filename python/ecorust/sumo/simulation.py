@@ -389,7 +389,7 @@ class Simulation:
             reach = max(info.approach_length_m(leg) for leg in info.approach_edges) + 10.0
             # Never --device.glosa.use-queue: it segfaults in SUMO 1.28.
             command += ["--device.glosa.range", f"{reach:.1f}"]
-            command += getattr(self.controller, "sumo_options", lambda: [])()
+            command += self.controller.sumo_options()
         return command
 
     def _read_timer(self, libsumo) -> SignalTimer:

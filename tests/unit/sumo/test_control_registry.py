@@ -11,6 +11,7 @@ from ecorust.control import (
     Controller,
     available_controllers,
     get_controller,
+    parse_settings_spec,
     register_controller,
 )
 from ecorust.exceptions import ConfigError
@@ -59,3 +60,30 @@ def test_register_a_prefix():
         register_controller("test-brake", Brake)
     with pytest.raises(ConfigError):
         register_controller("bad:name", Brake)
+
+
+def test_settings_spec_parser_reads_numbers_and_text_and_skips_empty_parts():
+    assert parse_settings_spec("plan", "suite= study ,replan=1,", {"suite", "replan"}, text={"suite"}) == {
+        "suite": "study", "replan": 1.0}
+    assert parse_settings_spec("plan", None, {"replan"}) == {}
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("plan:nope=1", "controller `plan:nope=1`: unknown setting `nope`; known: "),
+    ("plan:replan=fast", "controller `plan:replan=fast`: `replan` must be a number, got `fast`"),
+    ("plan:replan=inf", "controller `plan:replan=inf`: `replan` must be finite, got `inf`"),
+    ("anticipate:nope=1", "controller `anticipate:nope=1`: unknown setting `nope`; known: "),
+    ("anticipate:lead=nan", "controller `anticipate:lead=nan`: `lead` must be finite, got `nan`"),
+    ("glosa:nope=1", "controller `glosa:nope=1`: unknown setting `nope`; known: max_speedfactor, min_speed"),
+    ("glosa:min_speed=-1", "controller `glosa:min_speed=-1`: `min_speed` must be finite and ≥ 0, got -1.0"),
+])
+def test_every_settings_spec_is_refused_the_same_way(spec, message):
+    """plan, anticipate and glosa share one parser: the same message names the spec and the setting."""
+    with pytest.raises(ConfigError) as raised:
+        get_controller(spec)
+    assert str(raised.value).startswith(message)
+
+
+def test_controllers_need_no_sumo_options_unless_they_say_so():
+    assert Controller().sumo_options() == []
+    assert get_controller("constant:1").sumo_options() == []
