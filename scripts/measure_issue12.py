@@ -18,7 +18,10 @@ Usage::
 ``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
 ``--hour off_peak`` measures the off-peak demand (default peak). ``--safety`` runs SUMO's SSM
 device and adds, per controller and adoption level, the mean conflicts per run, mean minimum
-TTC and mean maximum DRAC (the ``human`` row holds the baseline's); every row also has the throughput change
+TTC and mean maximum DRAC (the ``human`` row holds the baseline's), and each one's change against
+``human`` (controller − human, paired by intersection and seed, 95 % bootstrap interval over
+intersections: ``conflicts_diff``, ``_low``, ``_high``, likewise ``ttc_min_s`` and ``drac_max_mps2``);
+every row also has the throughput change
 (Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
 bootstrap interval over intersections) and the upstream waiting time.
 """
@@ -123,10 +126,41 @@ def traffic(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator) 
     return out
 
 
+#: The SSM measures, and whether a larger value is safer (TTC) or less safe (conflicts, DRAC).
+SAFETY = {"conflicts": False, "ttc_min_s": True, "drac_max_mps2": False}
+
+
+def safety_change(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator,
+                  draws: int = 2000) -> dict[str, float]:
+    """Per SSM measure, the mean of (controller − human) over runs paired by intersection and seed,
+    with a 95 % bootstrap interval over intersections (each with its seeds): ``conflicts_diff``,
+    ``conflicts_diff_low``, ``conflicts_diff_high`` and the same for ``ttc_min_s`` and
+    ``drac_max_mps2``. A run without the measure (no SSM device, or no conflict to time) is left
+    out of that measure's pairs."""
+    out: dict[str, float] = {}
+    for column in SAFETY:
+        if column not in group.columns or column not in human.columns:
+            continue
+        pairs = (group.select("intersection", "seed", column)
+                 .join(human.select("intersection", "seed", pl.col(column).alias("human")), on=["intersection", "seed"])
+                 .drop_nulls())
+        if not pairs.height:
+            continue
+        per = pairs.group_by("intersection").agg(diff=(pl.col(column) - pl.col("human")).sum(), n=pl.len())
+        diff, count = per["diff"].to_numpy(), per["n"].to_numpy()
+        picks = rng.integers(0, len(diff), size=(draws, len(diff)))
+        values = diff[picks].sum(axis=1) / count[picks].sum(axis=1)
+        out.update({f"{column}_diff": float(diff.sum() / count.sum()),
+                    f"{column}_diff_low": float(np.percentile(values, 2.5)),
+                    f"{column}_diff_high": float(np.percentile(values, 97.5))})
+    return out
+
+
 def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima: pl.DataFrame | None = None) -> pl.DataFrame:
     rng = np.random.default_rng(seed)
-    # A stream of its own for the throughput intervals, so E's intervals do not depend on them.
+    # Streams of their own for the throughput and safety intervals, so E's intervals do not depend on them.
     traffic_rng = np.random.default_rng(seed + 1)
+    safety_rng = np.random.default_rng(seed + 2)
     rows = []
     runs = runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
     for suite in runs["suite"].unique().sort().to_list():
@@ -141,7 +175,7 @@ def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima
             point, low, high = bootstrap_ratio(values, human_values, rng)
             rows.append({"suite": suite, "controller": controller, "adoption": adoption, "e_pct": point, "low": low, "high": high,
                          "intersections": len(values), "runs": group.height, "g_per_vehicle": float(group["co2_g_per_vehicle"].mean()),
-                         **traffic(group, human, traffic_rng)})
+                         **traffic(group, human, traffic_rng), **safety_change(group, human, safety_rng)})
         if ceilings.height:
             ceiling = ceilings.filter(pl.col("suite") == suite)
             free = per_intersection(ceiling, "free_g_per_vehicle")
