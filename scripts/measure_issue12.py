@@ -135,18 +135,24 @@ def safety_change(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Gener
     """Per SSM measure, the mean of (controller − human) over runs paired by intersection and seed,
     with a 95 % bootstrap interval over intersections (each with its seeds): ``conflicts_diff``,
     ``conflicts_diff_low``, ``conflicts_diff_high`` and the same for ``ttc_min_s`` and
-    ``drac_max_mps2``. A run without the measure (no SSM device, or no conflict to time) is left
-    out of that measure's pairs."""
+    ``drac_max_mps2``. Nothing without the SSM device; a run without the measure (no conflict to
+    time) is left out of that measure's pairs."""
     out: dict[str, float] = {}
+    # Without the SSM device the runs hold 0 conflicts and NaN times: nothing was measured.
+    if "ttc_min_s" not in human.columns or not human["ttc_min_s"].fill_nan(None).drop_nulls().len():
+        return out
     for column in SAFETY:
         if column not in group.columns or column not in human.columns:
             continue
-        pairs = (group.select("intersection", "seed", column)
-                 .join(human.select("intersection", "seed", pl.col(column).alias("human")), on=["intersection", "seed"])
+        pairs = (group.select("intersection", "seed", pl.col(column).fill_nan(None))
+                 .join(human.select("intersection", "seed", pl.col(column).fill_nan(None).alias("human")),
+                       on=["intersection", "seed"])
                  .drop_nulls())
         if not pairs.height:
             continue
-        per = pairs.group_by("intersection").agg(diff=(pl.col(column) - pl.col("human")).sum(), n=pl.len())
+        # Sorted, so that the same seed draws the same intervals (group_by's order is not fixed).
+        per = (pairs.group_by("intersection").agg(diff=(pl.col(column) - pl.col("human")).sum(), n=pl.len())
+               .sort("intersection"))
         diff, count = per["diff"].to_numpy(), per["n"].to_numpy()
         picks = rng.integers(0, len(diff), size=(draws, len(diff)))
         values = diff[picks].sum(axis=1) / count[picks].sum(axis=1)
