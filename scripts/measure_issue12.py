@@ -44,9 +44,12 @@ from ecorust.sumo.compare import rescore
 SUITES = ("neuralmoves", "study", "hbefa4")
 
 
+#: The SSM measures of a run (``ecorust.sumo.metrics``, with ``--safety``).
+SAFETY = ("conflicts", "ttc_min_s", "drac_max_mps2")
+
 #: Per-run metrics kept beside the CO2 (``ecorust.sumo.metrics``; the SSM ones with ``--safety``).
 METRICS = ("vehicles_demanded", "vehicles_never_inserted", "backlog_share", "backlog_flagged", "throughput_vph",
-           "upstream_wait_s", "conflicts", "ttc_min_s", "drac_max_mps2")
+           "upstream_wait_s", *SAFETY)
 
 
 def measure_intersection(intersection: str, seeds: list[int], horizon: int, adoption: list[float], controllers: list[str],
@@ -120,14 +123,10 @@ def traffic(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator) 
         # bootstrap_ratio gives 100·(1 − Σ group / Σ human); the change is its negative.
         point, low, high = bootstrap_ratio(*through, rng)
         out.update(throughput_pct=-point, throughput_low=-high, throughput_high=-low)
-    for column in ("upstream_wait_s", "conflicts", "ttc_min_s", "drac_max_mps2"):
+    for column in ("upstream_wait_s", *SAFETY):
         if column in group.columns:
             out[column] = None if group[column].null_count() == group.height else float(group[column].mean())
     return out
-
-
-#: The SSM measures, and whether a larger value is safer (TTC) or less safe (conflicts, DRAC).
-SAFETY = {"conflicts": False, "ttc_min_s": True, "drac_max_mps2": False}
 
 
 def safety_change(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator,
