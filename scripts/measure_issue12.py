@@ -18,9 +18,11 @@ Usage::
 ``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
 ``--hour off_peak`` measures the off-peak demand (default peak). ``--safety`` runs SUMO's SSM
 device and adds, per controller and adoption level, the mean conflicts per run, mean minimum
-TTC and mean maximum DRAC (the ``human`` row holds the baseline's), and each one's change against
+TTC, mean maximum DRAC and the mean number of severe conflicts (minimum TTC < 1.5 s,
+``ttc_severe``) per run (the ``human`` row holds the baseline's), and each one's change against
 ``human`` (controller − human, paired by intersection and seed, 95 % bootstrap interval over
-intersections: ``conflicts_diff``, ``_low``, ``_high``, likewise ``ttc_min_s`` and ``drac_max_mps2``);
+intersections: ``conflicts_diff``, ``_low``, ``_high``, likewise ``ttc_min_s``, ``drac_max_mps2``
+and ``ttc_severe``);
 every row also has the throughput change
 (Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
 bootstrap interval over intersections) and the upstream waiting time.
@@ -45,7 +47,8 @@ SUITES = ("neuralmoves", "study", "hbefa4")
 
 
 #: The SSM measures of a run (``ecorust.sumo.metrics``, with ``--safety``).
-SAFETY = ("conflicts", "ttc_min_s", "drac_max_mps2")
+# ``ttc_severe`` last: summaries of runs made before it existed keep their intervals to the bit.
+SAFETY = ("conflicts", "ttc_min_s", "drac_max_mps2", "ttc_severe")
 
 #: Per-run metrics kept beside the CO2 (``ecorust.sumo.metrics``; the SSM ones with ``--safety``).
 METRICS = ("vehicles_demanded", "vehicles_never_inserted", "backlog_share", "backlog_flagged", "throughput_vph",

@@ -97,7 +97,7 @@ def _handle(args: argparse.Namespace) -> int:
     table.add_column("metric")
     table.add_column("value", justify="right")
     shown = ("throughput_vph", "delay_s", "stops", "travel_time_s", "queue_ratio_max", "upstream_wait_s",
-             "ttc_min_s", "vehicles_demanded", "vehicles_never_inserted", "backlog_share")
+             "ttc_min_s", "ttc_severe", "vehicles_demanded", "vehicles_never_inserted", "backlog_share")
     for name in shown:
         if name in summary.columns:
             table.add_row(name, f"{summary[name].mean():.3f}")

@@ -35,7 +35,9 @@ Definitions (all over the measured window, after the warm-up, unless said otherw
     The insertion backlog (:mod:`ecorust.sumo.backlog`), counted and reported with every run,
     never silently dropped.
 Safety (SUMO ``device.ssm``; conflicts that begin after the warm-up)
-    ``conflicts``, ``ttc_min_s`` (mean of each conflict's minimum TTC), ``pet_s`` (mean PET),
+    ``conflicts``, ``ttc_min_s`` (mean of each conflict's minimum TTC), ``ttc_severe`` (the
+    number of conflicts whose minimum TTC is below :data:`SEVERE_TTC_S`, 1.5 s: a count, so that
+    fewer mild conflicts cannot make it look worse the way they move the mean), ``pet_s`` (mean PET),
     ``drac_max_mps2`` (mean of maximum DRAC), ``max_speed_mps`` (MaxS: mean over conflicts of
     the higher of the two vehicles' speeds at the minimum-TTC time), ``speed_difference_mps``
     (DeltaS: mean absolute speed difference then), and ``deceleration_rate_mps2`` (DR: mean
@@ -66,6 +68,8 @@ __all__ = [
     "co2_per_vehicle",
     "complete_vehicle_ids",
     "read_ssm",
+    "SEVERE_TTC_S",
+    "severe_conflicts",
     "run_co2_per_vehicle",
     "score_co2",
 ]
@@ -149,6 +153,20 @@ def _lane_lookup(info: NetworkInfo) -> pl.DataFrame:
 
 #: SSM values at or beyond this magnitude are SUMO's "undefined" sentinel, not measurements.
 INVALID_SSM = 1e300
+
+#: Minimum TTC (s) below which a conflict counts as severe (``ttc_severe``). SUMO's SSM device
+#: records a conflict below 3 s (its default TTC threshold); 1.5 s is the usual line between
+#: ordinary and serious conflicts (Van der Horst 1990; the FHWA Surrogate Safety Assessment
+#: Model, Gettman et al. 2008, reports TTC ≤ 1.5 s as its default conflict threshold).
+SEVERE_TTC_S = 1.5
+
+
+def severe_conflicts(conflicts: pl.DataFrame, threshold_s: float = SEVERE_TTC_S) -> int:
+    """Number of conflicts of :func:`read_ssm` whose minimum TTC is defined and below ``threshold_s``."""
+    if not conflicts.height:
+        return 0
+    ttc = conflicts["ttc_s"].fill_nan(None).drop_nulls()
+    return int((ttc < threshold_s).sum())
 
 
 def read_ssm(path: Path | None) -> pl.DataFrame:
@@ -365,6 +383,7 @@ def build_result(
     metrics.update(
         conflicts=float(conflicts.height),
         ttc_min_s=nanmean("ttc_s"),
+        ttc_severe=float(severe_conflicts(conflicts)),
         pet_s=nanmean("pet_s"),
         drac_max_mps2=nanmean("drac_mps2"),
         max_speed_mps=nanmean("max_speed_mps"),

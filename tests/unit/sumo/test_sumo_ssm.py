@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ecorust.sumo.metrics import read_ssm
+from ecorust.sumo.metrics import SEVERE_TTC_S, read_ssm, severe_conflicts
 
 # The layout of SUMO's SSM device output (one <conflict> per encounter); the second conflict has
 # PET undefined as SUMO's INVALID_DOUBLE written as a number, the third as "NA".
@@ -47,3 +47,16 @@ def test_undefined_measures_are_nan(tmp_path):
 def test_missing_file_gives_an_empty_table(tmp_path):
     assert read_ssm(tmp_path / "absent.xml").height == 0
     assert read_ssm(None).height == 0
+
+
+def test_severe_conflicts_count_defined_ttc_below_the_threshold(tmp_path):
+    path = tmp_path / "ssm.xml"
+    path.write_text(SSM_XML)
+    conflicts = read_ssm(path)
+    # Minimum TTCs 1.85 s, 2.10 s and undefined: none is below the 1.5-s default, one below 2 s,
+    # both defined ones below 3 s, and the undefined one never counts.
+    assert SEVERE_TTC_S == 1.5
+    assert severe_conflicts(conflicts) == 0
+    assert severe_conflicts(conflicts, 2.0) == 1
+    assert severe_conflicts(conflicts, 3.0) == 2
+    assert severe_conflicts(read_ssm(None)) == 0
