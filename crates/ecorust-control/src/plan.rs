@@ -185,6 +185,13 @@ pub struct PlanSettings {
     /// costs the lane (a queue that discharges from rest clears fewer vehicles per green than
     /// one that arrives moving).
     pub stop_penalty_g: f64,
+    /// Half-width (m/s) of the speed tube of the timed DP; 0 (default): the timed DP searches
+    /// the whole speed grid. With `tube_mps > 0` and a grid finer than `coarse_step`, the timed
+    /// DP first runs on the coarse grid (`coarse_step` m/s) and then, on the fine grid, only
+    /// through the speeds within `tube_mps` of the coarse profile at each node ([`tube`]).
+    pub tube_mps: f64,
+    /// Speed step (m/s) of the coarse pass of the tube.
+    pub coarse_step: f64,
 }
 
 impl Default for PlanSettings {
@@ -208,6 +215,8 @@ impl Default for PlanSettings {
             cooperative: true,
             leader_release: false,
             stop_penalty_g: 10.0,
+            tube_mps: 0.0,
+            coarse_step: 1.0,
         }
     }
 }
@@ -232,7 +241,10 @@ impl PlanSettings {
             && self.follower_weight.is_finite()
             && self.follower_weight >= 0.0
             && self.stop_penalty_g.is_finite()
-            && self.stop_penalty_g >= 0.0;
+            && self.stop_penalty_g >= 0.0
+            && self.tube_mps.is_finite()
+            && self.tube_mps >= 0.0
+            && self.coarse_step > 0.0;
         if ok {
             Ok(())
         } else {
@@ -556,11 +568,14 @@ fn timed(
     limit: f64,
     s: &PlanSettings,
     prune: Option<(f64, &[f64], f64, f64)>,
+    band: Option<&[(usize, usize)]>,
 ) -> Option<Path> {
     if !latest.is_finite() || latest < earliest {
         return None;
     }
     let n = terminal.len();
+    // The speeds each layer may take: the whole grid, or the tube's range.
+    let allowed = |layer: usize| band.map_or((0, n), |b| b[layer]);
     // Branch and bound: a label whose CO2 so far plus a lower bound of the rest (layer-major,
     // `n` per layer) reaches `bound` cannot give a profile cheaper than the alternative.
     // The rest also takes at least until the window opens, at no less than the lowest rate of a
@@ -616,7 +631,11 @@ fn timed(
         }
         Some(offset[i] + b * width[i] + (k - low[i]))
     };
+    let (first_lo, first_hi) = allowed(0);
     for (b, item) in first.iter().enumerate() {
+        if b < first_lo || b >= first_hi {
+            continue;
+        }
         if let Some((c, t)) = *item {
             if t + remaining(1) > latest || hopeless(rest_at(0, b), c, t) {
                 continue;
@@ -643,6 +662,7 @@ fn timed(
         let back_to = &mut back[to_offset..];
         // The last cell of the arrays takes the labels that lose (a write without a branch).
         let spare = back_to.len() - 1;
+        let (layer_lo, layer_hi) = allowed(i);
         for a in 0..n {
             let row = from_offset + a * from_width;
             labels.clear();
@@ -651,8 +671,11 @@ fn timed(
                     .filter(|&from| cost_from[from].is_finite())
                     .map(|from| (from, cost_from[from], time_from[from])),
             );
+            if labels.is_empty() {
+                continue;
+            }
             let (lo, hi) = st.range[a];
-            for b in lo..hi {
+            for b in lo.max(layer_lo)..hi.min(layer_hi) {
                 let (dt, co2, rest) = (st.dt[a * n + b], st.co2[a * n + b], rest_at(i, b));
                 let row_b = b * to_width;
                 for &(from, c, t) in &labels {
@@ -717,6 +740,111 @@ fn timed(
         time: arrival,
         co2,
     })
+}
+
+/// The speed tube of the timed DP on the fine grid `grid` ([`PlanSettings::tube_mps`]): the
+/// same timed DP on the coarse grid of `coarse_step` m/s (its own stages, the departure's values
+/// interpolated to its speeds, no pruning), and for each fine node (1..=`stages`, `ds` apart)
+/// the range of fine grid indices within `tube_mps` of the coarse profile's speed there (linear
+/// in distance between coarse nodes). `None` when the tube is off, the grid is not finer than
+/// the coarse one, or the coarse DP finds no crossing in the window.
+#[allow(clippy::too_many_arguments)]
+fn tube(
+    input: &PlanInput,
+    table: &RateTable,
+    dep: &Departure,
+    grid: &[f64],
+    s: &PlanSettings,
+    stages: usize,
+    ds: f64,
+    (earliest, latest): (f64, f64),
+    cap: f64,
+) -> Option<Vec<(usize, usize)>> {
+    let n = grid.len();
+    if s.tube_mps <= 0.0 || s.coarse_step <= (grid[1] - grid[0]) + 1e-9 {
+        return None;
+    }
+    let limit = input.speed_limit_mps;
+    let coarse = speed_grid(limit, s.coarse_step);
+    let dv = coarse[1] - coarse[0];
+    // The coarse grid's own shortest stage (as in `plan_with`).
+    let min_stage = s
+        .min_stage_m
+        .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
+    let coarse_stages = ((input.distance_m / min_stage).floor() as usize).clamp(1, s.stages);
+    let coarse_ds = input.distance_m / coarse_stages as f64;
+    let v0 = input.speed_mps.clamp(0.0, limit);
+    let st = stage(table, &coarse, coarse_ds, s);
+    let first = first_row(table, &coarse, v0, coarse_ds, s);
+    // The departure's value at a coarse speed: linear between the fine grid's (uniform, 0..limit).
+    let value_at = |v: f64| -> f64 {
+        let x = (v / limit * (n - 1) as f64).clamp(0.0, (n - 1) as f64);
+        let i = (x as usize).min(n - 2);
+        let f = x - i as f64;
+        let (a, b) = (dep.value[i], dep.value[i + 1]);
+        match (a.is_finite(), b.is_finite()) {
+            (true, true) => (1.0 - f) * a + f * b,
+            (true, false) => a,
+            (false, true) => b,
+            _ => INF,
+        }
+    };
+    let coarse_cap = cap.max(coarse[1]);
+    let terminal: Vec<f64> = coarse
+        .iter()
+        .map(|&v| {
+            if v <= coarse_cap + 1e-9 {
+                value_at(v)
+            } else {
+                INF
+            }
+        })
+        .collect();
+    let path = timed(
+        &first,
+        &st,
+        coarse_stages,
+        coarse_ds,
+        &terminal,
+        earliest,
+        latest,
+        limit,
+        s,
+        None,
+        None,
+    )?;
+    // The coarse profile: (distance to the line, speed) at its nodes, start first.
+    let mut at_d = Vec::with_capacity(coarse_stages + 1);
+    let mut at_v = Vec::with_capacity(coarse_stages + 1);
+    at_d.push(input.distance_m);
+    at_v.push(v0);
+    for (i, &b) in path.nodes.iter().enumerate() {
+        at_d.push(input.distance_m - coarse_ds * (i + 1) as f64);
+        at_v.push(coarse[b]);
+    }
+    let speed_at = |d: f64| -> f64 {
+        let k = at_d
+            .iter()
+            .position(|&x| x <= d)
+            .unwrap_or(at_d.len() - 1)
+            .max(1);
+        let (d0, d1, v0, v1) = (at_d[k - 1], at_d[k], at_v[k - 1], at_v[k]);
+        if d0 - d1 <= 1e-12 {
+            v1
+        } else {
+            v0 + (v1 - v0) * ((d0 - d).clamp(0.0, d0 - d1) / (d0 - d1))
+        }
+    };
+    Some(
+        (1..=stages)
+            .map(|i| {
+                let v = speed_at(input.distance_m - ds * i as f64);
+                let lo = grid.partition_point(|&g| g < v - s.tube_mps - 1e-9);
+                let hi = grid.partition_point(|&g| g <= v + s.tube_mps + 1e-9);
+                (lo, hi.max(lo))
+            })
+            .collect(),
+    )
 }
 
 /// Lower bounds of the CO2 from each (layer, speed) of the approach DP to the end of the
@@ -980,7 +1108,11 @@ fn plan_with(
                 },
             )
         });
-        if let Some(path) = timed(
+        // With a tube, the glide is searched in it only (a glide outside it that beats the stop
+        // is not looked for: that search would cost the whole grid again).
+        let window = (input.earliest_s, latest);
+        let band = tube(input, table, dep, &grid, s, stages, ds, window, cap);
+        let solved = timed(
             &first,
             &st,
             stages,
@@ -991,7 +1123,9 @@ fn plan_with(
             limit,
             s,
             prune,
-        ) {
+            band.as_deref(),
+        );
+        if let Some(path) = solved {
             glide = Some((path, base_lambda, PlanKind::Glide));
         }
         stop_first = Some(stop);
@@ -1940,11 +2074,23 @@ mod tests {
 
     /// Timing and fingerprint of `plan_vehicle` on [`spread`] (`cargo test --release -p
     /// ecorust-control plan_timing -- --ignored --nocapture`; `ECORUST_PLAN_GOLDEN=FILE` writes the
-    /// plans to FILE, or compares with it when it exists).
+    /// plans to FILE, or compares with it when it exists; `ECORUST_PLAN_SETTINGS` as below).
     #[test]
     #[ignore]
     fn plan_timing() {
-        let s = PlanSettings::default();
+        // `ECORUST_PLAN_SETTINGS="speed_step=0.25,tube_mps=2"` times other settings.
+        let mut s = PlanSettings::default();
+        for pair in std::env::var("ECORUST_PLAN_SETTINGS")
+            .unwrap_or_default()
+            .split(',')
+        {
+            match pair.split_once('=') {
+                Some(("speed_step", v)) => s.speed_step = v.parse().unwrap_or(s.speed_step),
+                Some(("tube_mps", v)) => s.tube_mps = v.parse().unwrap_or(s.tube_mps),
+                Some(("coarse_step", v)) => s.coarse_step = v.parse().unwrap_or(s.coarse_step),
+                _ => {}
+            }
+        }
         let (tables, inputs) = (vec![table()], spread(4000));
         let started = std::time::Instant::now();
         let mut by = std::collections::BTreeMap::new();
@@ -2068,5 +2214,136 @@ mod tests {
             plan_vehicle(&bad, &tables, &s),
             Err(ControlError::Unknown(_))
         ));
+    }
+
+    /// The timed DP's objective of a path: CO2 to the line, the terminal value, and the value of
+    /// time of a crossing later than the window's opening.
+    fn objective(p: &Path, terminal: &[f64], earliest: f64, s: &PlanSettings) -> f64 {
+        p.co2 + terminal[*p.nodes.last().unwrap_or(&0)] + s.time_value_g_per_s * (p.time - earliest)
+    }
+
+    #[test]
+    fn a_tube_stays_close_to_the_whole_grid_and_a_wide_one_is_the_whole_grid() {
+        let table = table();
+        let mut gaps = [Vec::new(), Vec::new()];
+        for input in spread(300) {
+            let s = PlanSettings {
+                speed_step: 0.25,
+                ..PlanSettings::default()
+            };
+            let limit = input.speed_limit_mps;
+            let grid = speed_grid(limit, s.speed_step);
+            let n = grid.len();
+            let dv = grid[1] - grid[0];
+            let min_stage = s
+                .min_stage_m
+                .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
+            let s = PlanSettings {
+                min_stage_m: min_stage,
+                ..s
+            };
+            if input.distance_m < 0.5 * min_stage || !input.latest_s.is_finite() {
+                continue;
+            }
+            let dep = departure(&table, &grid, &s);
+            let stages = ((input.distance_m / min_stage).floor() as usize).clamp(1, s.stages);
+            let ds = input.distance_m / stages as f64;
+            let st = stage(&table, &grid, ds, &s);
+            let v0 = input.speed_mps.clamp(0.0, limit);
+            let first = first_row(&table, &grid, v0, ds, &s);
+            let cap = input.arrival_speed_cap_mps.max(grid[1]);
+            let terminal: Vec<f64> = (0..n)
+                .map(|b| {
+                    if grid[b] <= cap + 1e-9 {
+                        dep.value[b]
+                    } else {
+                        INF
+                    }
+                })
+                .collect();
+            let window = (
+                input.earliest_s,
+                input.latest_s.min(input.earliest_s + s.slack_s),
+            );
+            let solve_with = |band: Option<&[(usize, usize)]>| {
+                timed(
+                    &first, &st, stages, ds, &terminal, window.0, window.1, limit, &s, None, band,
+                )
+            };
+            let Some(whole) = solve_with(None) else {
+                continue;
+            };
+            // A tube wider than the speed limit is the whole grid, to the bit.
+            let wide = PlanSettings {
+                tube_mps: 100.0,
+                ..s.clone()
+            };
+            if let Some(band) = tube(&input, &table, &dep, &grid, &wide, stages, ds, window, cap) {
+                assert!(band.iter().all(|&(lo, hi)| lo == 0 && hi == n));
+                let p = solve_with(Some(&band)).unwrap_or_else(|| unreachable!());
+                assert_eq!(p.nodes, whole.nodes);
+                assert_eq!(p.time.to_bits(), whole.time.to_bits());
+            }
+            for (k, width) in [1.0, 2.0].into_iter().enumerate() {
+                let narrow = PlanSettings {
+                    tube_mps: width,
+                    ..s.clone()
+                };
+                let Some(band) = tube(
+                    &input, &table, &dep, &grid, &narrow, stages, ds, window, cap,
+                ) else {
+                    continue;
+                };
+                // ±width m/s on a grid of about 0.25 m/s: at most 8·width + 1 speeds per node.
+                let most = (8.0 * width) as usize + 1;
+                assert!(
+                    band.iter().all(|&(lo, hi)| lo < hi && hi - lo <= most),
+                    "{band:?}"
+                );
+                if let Some(p) = solve_with(Some(&band)) {
+                    let (a, b) = (
+                        objective(&p, &terminal, window.0, &s),
+                        objective(&whole, &terminal, window.0, &s),
+                    );
+                    gaps[k].push((a - b) / b.abs().max(1.0));
+                }
+            }
+        }
+        // The timed DP keeps one label per (node, speed, time bin), so it is not exact and a
+        // restriction can come out a little cheaper; on average the tube stays close to the
+        // whole grid, and closer the wider it is.
+        let mut means = Vec::new();
+        for (width, mut g) in [1.0, 2.0].into_iter().zip(gaps) {
+            g.sort_by(f64::total_cmp);
+            let mean = g.iter().sum::<f64>() / g.len() as f64;
+            eprintln!(
+                "tube ±{width} m/s: {} windows, objective vs the whole grid: min {:+.2e} median {:+.2e} p90 {:+.2e} max {:+.2e} mean {:+.2e}",
+                g.len(), g[0], g[g.len() / 2], g[g.len() * 9 / 10], g[g.len() - 1], mean
+            );
+            assert!(g.len() > 50, "only {} windows", g.len());
+            assert!(
+                mean < 0.02 && g[g.len() / 2] < 0.01,
+                "tube ±{width}: mean {mean}"
+            );
+            means.push(mean);
+        }
+        assert!(means[1] <= means[0], "{means:?}");
+        // Whole plans: a tube wider than the speed limit plans exactly as the whole grid.
+        let fine = PlanSettings {
+            speed_step: 0.25,
+            ..PlanSettings::default()
+        };
+        let wide = PlanSettings {
+            tube_mps: 100.0,
+            ..fine.clone()
+        };
+        let tables = [table];
+        for input in spread(200) {
+            let a = plan_vehicle(&input, &tables, &fine).unwrap_or_else(|_| unreachable!());
+            let b = plan_vehicle(&input, &tables, &wide).unwrap_or_else(|_| unreachable!());
+            assert_eq!(a.kind, b.kind);
+            assert_eq!(a.speed_mps, b.speed_mps);
+            assert_eq!(a.co2_g.to_bits(), b.co2_g.to_bits());
+        }
     }
 }

@@ -551,6 +551,8 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "cooperative" => s.cooperative = value != 0.0,
             "leader_release" => s.leader_release = value != 0.0,
             "stop_penalty_g" => s.stop_penalty_g = value,
+            "tube_mps" => s.tube_mps = value,
+            "coarse_step" => s.coarse_step = value,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }

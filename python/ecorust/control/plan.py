@@ -151,6 +151,14 @@ class PlanSettings:
     with ``cooperative=1`` on the same 20 intersections at 100 % (neuralmoves): no effect (E 2.04 %
     with and without it, throughput −2.65 / −2.61 %), so it is off by default."""
 
+    tube: float = 0.0
+    """Half-width (m/s) of the speed tube of the timed DP (0: off, the whole grid). With a
+    ``speed_step`` finer than ``coarse_step``, the timed DP (the glide to the arrival window) runs
+    first on the ``coarse_step`` grid and then on the fine grid only within ``tube`` m/s of that
+    coarse profile: most of the fine grid's profile at a fraction of its cost (kernel ``tube``)."""
+    coarse_step: float = 1.0
+    """Speed step (m/s) of the coarse pass of the tube."""
+
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
         return {
@@ -159,14 +167,18 @@ class PlanSettings:
             "accel_min": self.accel_min, "departure_accel": self.departure_accel, "time_value_g_per_s": self.time_value,
             "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
-            "stop_penalty_g": self.stop_penalty,
+            "stop_penalty_g": self.stop_penalty, "tube_mps": self.tube, "coarse_step": self.coarse_step,
         }
 
 
 def parse_plan(argument: str | None) -> PlanSettings:
     """``"suite=neuralmoves,replan=1"`` → :class:`PlanSettings` (:class:`ConfigError` on bad input)."""
     known = {field.name for field in fields(PlanSettings)}
-    return PlanSettings(**parse_settings_spec("plan", argument, known, text={"suite"}))
+    settings = PlanSettings(**parse_settings_spec("plan", argument, known, text={"suite"}))
+    if not settings.tube >= 0 or not settings.coarse_step > 0:
+        raise ConfigError(f"plan setting out of range in `{argument}`: tube must be ≥ 0 and coarse_step > 0 "
+                          f"(got tube={settings.tube}, coarse_step={settings.coarse_step})")
+    return settings
 
 
 _TABLES: dict[tuple, np.ndarray] = {}

@@ -58,9 +58,26 @@ def test_plan_never_crosses_before_the_window(car, distance, speed, earliest):
     assert plan_single(suite, model, distance, speed, 14.0, earliest)["arrival_s"] >= earliest - 1e-6
 
 
+@pytest.mark.parametrize(("distance", "speed", "earliest"), [(300.0, 10.0, 30.0), (200.0, 14.0, 25.0), (120.0, 8.0, 40.0)])
+def test_a_tube_wider_than_the_limit_plans_as_the_whole_fine_grid(car, distance, speed, earliest):
+    # The tube restricts only the timed DP's speeds; spanning every speed it is the whole grid.
+    suite, model = car
+    fine = PlanSettings(speed_step=0.25)
+    whole = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=earliest + 20.0, settings=fine)
+    wide = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=earliest + 20.0,
+                       settings=PlanSettings(speed_step=0.25, tube=100.0))
+    assert wide["kind"] == whole["kind"]
+    assert np.array_equal(wide["speed_mps"], whole["speed_mps"])
+    assert wide["co2_g"] == whole["co2_g"]
+    narrow = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=earliest + 20.0,
+                         settings=PlanSettings(speed_step=0.25, tube=1.0))
+    assert narrow["arrival_s"] >= earliest - 1e-6
+
+
 def test_plan_settings_are_checked():
     assert parse_plan("replan=1,suite=neuralmoves").replan == 1.0
-    for bad in ("nope=1", "replan=x", "stages=inf"):
+    assert parse_plan("speed_step=0.25,tube=1.5").tube == 1.5
+    for bad in ("nope=1", "replan=x", "stages=inf", "tube=-1", "coarse_step=0"):
         with pytest.raises(ConfigError):
             parse_plan(bad)
     with pytest.raises(ConfigError):
@@ -194,6 +211,12 @@ def test_cooperative_plan_in_sumo_is_safe_deterministic_and_acts():
     # At full adoption the planned crossings of the controlled vehicles ahead replace the queue
     # model's prediction for them (the default), against the queue model alone.
     _option_is_safe_deterministic_and_acts("plan:leader_release=1", "plan:cooperative=0", _scenario(), 100)
+
+
+def test_plan_with_a_speed_tube_in_sumo_is_safe_deterministic_and_acts():
+    # The tube (coarse 1-m/s pass, then the 0.5-m/s grid within ±1 m/s of it) against the whole
+    # 0.5-m/s grid.
+    _option_is_safe_deterministic_and_acts("plan:speed_step=0.5,tube=1", "plan:speed_step=0.5", _scenario(), 100)
 
 
 def test_glosa_settings_reach_sumo_and_bad_ones_are_refused():
