@@ -188,7 +188,8 @@ pub struct PlanSettings {
     /// Half-width (m/s) of the speed tube of the timed DP; 0 (default): the timed DP searches
     /// the whole speed grid. With `tube_mps > 0` and a grid finer than `coarse_step`, the timed
     /// DP first runs on the coarse grid (`coarse_step` m/s) and then, on the fine grid, only
-    /// through the speeds within `tube_mps` of the coarse profile at each node ([`tube`]).
+    /// through the speeds within `tube_mps` of the coarse profile at each node ([`tube`]); the
+    /// glide of lower objective of the two is kept.
     pub tube_mps: f64,
     /// Speed step (m/s) of the coarse pass of the tube.
     pub coarse_step: f64,
@@ -742,12 +743,31 @@ fn timed(
     })
 }
 
+/// A glide profile to the stop line (see `plan_with`).
+struct Glide {
+    speeds: Vec<f64>,
+    ds: f64,
+    line: usize,
+    time: f64,
+    co2: f64,
+    kind: PlanKind,
+}
+
+/// The coarse pass of a tube: the fine grid's index range per node, and the coarse glide itself
+/// (its line speed moved to the nearest fine grid speed; `None` when that is above the cap).
+struct Tube {
+    band: Vec<(usize, usize)>,
+    glide: Option<Glide>,
+}
+
 /// The speed tube of the timed DP on the fine grid `grid` ([`PlanSettings::tube_mps`]): the
 /// same timed DP on the coarse grid of `coarse_step` m/s (its own stages, the departure's values
 /// interpolated to its speeds, no pruning), and for each fine node (1..=`stages`, `ds` apart)
 /// the range of fine grid indices within `tube_mps` of the coarse profile's speed there (linear
-/// in distance between coarse nodes). `None` when the tube is off, the grid is not finer than
-/// the coarse one, or the coarse DP finds no crossing in the window.
+/// in distance between coarse nodes), with the coarse glide itself as a candidate (the tube's
+/// search is pruned by the stop profile and can miss a glide the coarse grid finds). `None`
+/// when the tube is off, the grid is not finer than the coarse one, or the coarse DP finds no
+/// crossing in the window.
 #[allow(clippy::too_many_arguments)]
 fn tube(
     input: &PlanInput,
@@ -759,7 +779,7 @@ fn tube(
     ds: f64,
     (earliest, latest): (f64, f64),
     cap: f64,
-) -> Option<Vec<(usize, usize)>> {
+) -> Option<Tube> {
     let n = grid.len();
     if s.tube_mps <= 0.0 || s.coarse_step <= (grid[1] - grid[0]) + 1e-9 {
         return None;
@@ -835,16 +855,25 @@ fn tube(
             v0 + (v1 - v0) * ((d0 - d).clamp(0.0, d0 - d1) / (d0 - d1))
         }
     };
-    Some(
-        (1..=stages)
-            .map(|i| {
-                let v = speed_at(input.distance_m - ds * i as f64);
-                let lo = grid.partition_point(|&g| g < v - s.tube_mps - 1e-9);
-                let hi = grid.partition_point(|&g| g <= v + s.tube_mps + 1e-9);
-                (lo, hi.max(lo))
-            })
-            .collect(),
-    )
+    let band = (1..=stages)
+        .map(|i| {
+            let v = speed_at(input.distance_m - ds * i as f64);
+            let lo = grid.partition_point(|&g| g < v - s.tube_mps - 1e-9);
+            let hi = grid.partition_point(|&g| g <= v + s.tube_mps + 1e-9);
+            (lo, hi.max(lo))
+        })
+        .collect();
+    let line_speed = at_v.last().copied().unwrap_or(0.0);
+    let line = ((line_speed / limit * (n - 1) as f64).round() as usize).min(n - 1);
+    let glide = (grid[line] <= cap + 1e-9 && line > 0).then(|| Glide {
+        speeds: at_v[1..].to_vec(),
+        ds: coarse_ds,
+        line,
+        time: path.time,
+        co2: path.co2,
+        kind: PlanKind::Glide,
+    });
+    Some(Tube { band, glide })
 }
 
 /// Lower bounds of the CO2 from each (layer, speed) of the approach DP to the end of the
@@ -1057,10 +1086,20 @@ fn plan_with(
         })
         .collect();
     let base_lambda = s.time_value_g_per_s;
-    let mut glide: Option<(Path, f64, PlanKind)> = None;
+    // A glide: its node speeds (`ds` apart from the vehicle), the fine grid index of its line
+    // speed (where the departure starts), and its time and CO2 to the line.
+    let on_grid = |path: Path, kind: PlanKind| Glide {
+        speeds: path.nodes.iter().map(|&b| grid[b]).collect(),
+        ds,
+        line: path.nodes.last().copied().unwrap_or(0),
+        time: path.time,
+        co2: path.co2,
+        kind,
+    };
+    let mut glide: Option<Glide> = None;
     if let Some(base) = solve(&first, &st, stages, &terminal, base_lambda, &mut buffers) {
         if base.time >= input.earliest_s - 1e-6 && base.time <= input.latest_s {
-            glide = Some((base, base_lambda, PlanKind::Free));
+            glide = Some(on_grid(base, PlanKind::Free));
         }
     }
     // The stop profile is cheap (two time-free passes): with it first, the timed DP prunes every
@@ -1111,7 +1150,8 @@ fn plan_with(
         // With a tube, the glide is searched in it only (a glide outside it that beats the stop
         // is not looked for: that search would cost the whole grid again).
         let window = (input.earliest_s, latest);
-        let band = tube(input, table, dep, &grid, s, stages, ds, window, cap);
+        let coarse = tube(input, table, dep, &grid, s, stages, ds, window, cap);
+        let band = coarse.as_ref().map(|c| c.band.as_slice());
         let solved = timed(
             &first,
             &st,
@@ -1123,30 +1163,44 @@ fn plan_with(
             limit,
             s,
             prune,
-            band.as_deref(),
+            band,
         );
-        if let Some(path) = solved {
-            glide = Some((path, base_lambda, PlanKind::Glide));
-        }
+        // The timed DP's objective: CO2 to the line, the departure's value from the line speed,
+        // and the value of time of crossing later than the window opens.
+        let objective = |co2: f64, line: usize, time: f64| {
+            co2 + terminal[line] + s.time_value_g_per_s * (time - input.earliest_s)
+        };
+        let fine = solved.map(|path| on_grid(path, PlanKind::Glide));
+        // With a tube, the coarse glide is a candidate too (the search inside the tube, pruned
+        // by the stop, can miss the glides the coarse grid finds): the one of lower objective.
+        glide = match (fine, coarse.and_then(|c| c.glide)) {
+            (Some(f), Some(c)) => Some(
+                if objective(c.co2, c.line, c.time) < objective(f.co2, f.line, f.time) {
+                    c
+                } else {
+                    f
+                },
+            ),
+            (f, c) => f.or(c),
+        };
         stop_first = Some(stop);
     }
-    let glide_plan = glide.map(|(path, lambda, kind)| {
-        let line_speed = path.nodes.last().copied().unwrap_or(0);
-        let (after, dep_co2, _) = dep.trace(line_speed);
+    let glide_plan = glide.map(|g| {
+        let (after, dep_co2, _) = dep.trace(g.line);
         let mut speeds = vec![v0];
-        speeds.extend(path.nodes.iter().map(|&b| grid[b]));
-        let mut distance = line_nodes(ds, stages, input.distance_m);
+        speeds.extend(&g.speeds);
+        let mut distance = line_nodes(g.ds, g.speeds.len(), input.distance_m);
         distance.extend((1..=after.len()).map(|i| -dep.ds * i as f64));
         speeds.extend(after.iter().map(|&b| grid[b]));
         Plan {
-            kind,
+            kind: g.kind,
             distance_m: distance,
             speed_mps: speeds,
             stop_node: None,
             release_s: 0.0,
-            arrival_s: path.time,
-            co2_g: path.co2 + dep_co2,
-            lambda,
+            arrival_s: g.time,
+            co2_g: g.co2 + dep_co2,
+            lambda: base_lambda,
         }
     });
     if let Some(plan) = &glide_plan {
@@ -2223,7 +2277,7 @@ mod tests {
     }
 
     #[test]
-    fn a_tube_stays_close_to_the_whole_grid_and_a_wide_one_is_the_whole_grid() {
+    fn a_tube_stays_close_to_the_whole_grid() {
         let table = table();
         let mut gaps = [Vec::new(), Vec::new()];
         for input in spread(300) {
@@ -2278,7 +2332,9 @@ mod tests {
                 tube_mps: 100.0,
                 ..s.clone()
             };
-            if let Some(band) = tube(&input, &table, &dep, &grid, &wide, stages, ds, window, cap) {
+            if let Some(band) =
+                tube(&input, &table, &dep, &grid, &wide, stages, ds, window, cap).map(|t| t.band)
+            {
                 assert!(band.iter().all(|&(lo, hi)| lo == 0 && hi == n));
                 let p = solve_with(Some(&band)).unwrap_or_else(|| unreachable!());
                 assert_eq!(p.nodes, whole.nodes);
@@ -2291,7 +2347,8 @@ mod tests {
                 };
                 let Some(band) = tube(
                     &input, &table, &dep, &grid, &narrow, stages, ds, window, cap,
-                ) else {
+                )
+                .map(|t| t.band) else {
                     continue;
                 };
                 // ±width m/s on a grid of about 0.25 m/s: at most 8·width + 1 speeds per node.
@@ -2328,22 +2385,42 @@ mod tests {
             means.push(mean);
         }
         assert!(means[1] <= means[0], "{means:?}");
-        // Whole plans: a tube wider than the speed limit plans exactly as the whole grid.
+        // Whole plans: a tube's plan keeps the window, and its glides cost about what the whole
+        // fine grid's do (the better of the coarse glide and the tube's search is kept).
         let fine = PlanSettings {
             speed_step: 0.25,
             ..PlanSettings::default()
         };
-        let wide = PlanSettings {
-            tube_mps: 100.0,
-            ..fine.clone()
-        };
         let tables = [table];
-        for input in spread(200) {
-            let a = plan_vehicle(&input, &tables, &fine).unwrap_or_else(|_| unreachable!());
-            let b = plan_vehicle(&input, &tables, &wide).unwrap_or_else(|_| unreachable!());
-            assert_eq!(a.kind, b.kind);
-            assert_eq!(a.speed_mps, b.speed_mps);
-            assert_eq!(a.co2_g.to_bits(), b.co2_g.to_bits());
+        let mut sums = [[0.0; 2]; 2];
+        let mut kinds = [[0usize; 3]; 3];
+        for input in spread(400) {
+            let whole = plan_vehicle(&input, &tables, &fine).unwrap_or_else(|_| unreachable!());
+            kinds[2][whole.kind.code() as usize] += 1;
+            for (k, width) in [1.0, 2.0].into_iter().enumerate() {
+                let s = PlanSettings {
+                    tube_mps: width,
+                    ..fine.clone()
+                };
+                let p = plan_vehicle(&input, &tables, &s).unwrap_or_else(|_| unreachable!());
+                // A glide crosses inside the window, a stop waits for it.
+                if p.kind != PlanKind::Free {
+                    assert!(p.arrival_s >= input.earliest_s - 1e-6, "{p:?}");
+                }
+                if p.kind == PlanKind::Glide {
+                    assert!(p.arrival_s <= input.latest_s + 1e-6, "{p:?}");
+                }
+                kinds[k][p.kind.code() as usize] += 1;
+                if p.kind == PlanKind::Glide && whole.kind == PlanKind::Glide {
+                    sums[k][0] += p.co2_g;
+                    sums[k][1] += whole.co2_g;
+                }
+            }
+        }
+        eprintln!("plans (tube ±1, ±2 m/s, whole grid): free/glide/stop {kinds:?}; glide CO2 / whole grid's {:.4} {:.4}", sums[0][0] / sums[0][1], sums[1][0] / sums[1][1]);
+        for k in 0..2 {
+            assert!(sums[k][0] / sums[k][1] < 1.02, "{sums:?}");
+            assert!(kinds[k][2].abs_diff(kinds[2][2]) <= 5, "{kinds:?}");
         }
     }
 }

@@ -155,7 +155,9 @@ class PlanSettings:
     """Half-width (m/s) of the speed tube of the timed DP (0: off, the whole grid). With a
     ``speed_step`` finer than ``coarse_step``, the timed DP (the glide to the arrival window) runs
     first on the ``coarse_step`` grid and then on the fine grid only within ``tube`` m/s of that
-    coarse profile: most of the fine grid's profile at a fraction of its cost (kernel ``tube``)."""
+    coarse profile, and the better of the two glides is kept (kernel ``tube``). On the kernel's
+    timing set (4,000 plans, 0.25-m/s grid) ±1 / ±2 m/s cost 0.26× / 0.39× the whole grid's time
+    and their glides 1.2 % / 0.3 % more CO2; in SUMO see the issue-13 note, session 8."""
     coarse_step: float = 1.0
     """Speed step (m/s) of the coarse pass of the tube."""
 

@@ -59,19 +59,22 @@ def test_plan_never_crosses_before_the_window(car, distance, speed, earliest):
 
 
 @pytest.mark.parametrize(("distance", "speed", "earliest"), [(300.0, 10.0, 30.0), (200.0, 14.0, 25.0), (120.0, 8.0, 40.0)])
-def test_a_tube_wider_than_the_limit_plans_as_the_whole_fine_grid(car, distance, speed, earliest):
-    # The tube restricts only the timed DP's speeds; spanning every speed it is the whole grid.
+def test_a_speed_tube_plans_about_as_the_whole_fine_grid(car, distance, speed, earliest):
+    # The tube restricts only the timed DP's speeds (and adds the coarse glide as a candidate):
+    # it crosses inside the window, and its glide costs less than the default 1-m/s grid's
+    # (5–11 % above the whole 0.25-m/s grid's on these cases) and within 3 % of the whole grid's.
     suite, model = car
-    fine = PlanSettings(speed_step=0.25)
-    whole = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=earliest + 20.0, settings=fine)
-    wide = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=earliest + 20.0,
-                       settings=PlanSettings(speed_step=0.25, tube=100.0))
-    assert wide["kind"] == whole["kind"]
-    assert np.array_equal(wide["speed_mps"], whole["speed_mps"])
-    assert wide["co2_g"] == whole["co2_g"]
-    narrow = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=earliest + 20.0,
-                         settings=PlanSettings(speed_step=0.25, tube=1.0))
-    assert narrow["arrival_s"] >= earliest - 1e-6
+    latest = earliest + 20.0
+    whole = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest, settings=PlanSettings(speed_step=0.25))
+    coarse = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest)
+    assert whole["kind"] == coarse["kind"] == "glide"
+    for width in (1.0, 2.0, 100.0):
+        tube = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest,
+                           settings=PlanSettings(speed_step=0.25, tube=width))
+        assert tube["kind"] == "glide"
+        assert earliest - 1e-6 <= tube["arrival_s"] <= latest + 1e-6
+        assert tube["co2_g"] < coarse["co2_g"]
+        assert tube["co2_g"] <= 1.03 * whole["co2_g"], (width, tube["co2_g"], whole["co2_g"])
 
 
 def test_plan_settings_are_checked():
