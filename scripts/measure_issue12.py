@@ -225,12 +225,13 @@ def main() -> None:
                         help="also the per-vehicle optimum of every human run (ecorust.control.optimum) → optimum.parquet")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--combine", default=None, metavar="DIR,DIR",
-                        help="only summarise the runs.parquet/ceilings.parquet of earlier --out folders into --out")
+                        help="only summarise the runs.parquet/ceilings.parquet of earlier --out folders into --out "
+                             "(a run found in several folders, e.g. the human baseline, is kept once if its copies agree)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     if args.combine:
         folders = [Path(item) for item in args.combine.split(",")]
-        runs = pl.concat([pl.read_parquet(folder / "runs.parquet") for folder in folders], how="diagonal_relaxed")
+        runs = unique_runs(pl.concat([pl.read_parquet(folder / "runs.parquet") for folder in folders], how="diagonal_relaxed"))
         held = [pl.read_parquet(folder / "ceilings.parquet") for folder in folders if (folder / "ceilings.parquet").exists()]
         ceilings = pl.concat(held) if held else pl.DataFrame()
         optima = [pl.read_parquet(folder / "optimum.parquet") for folder in folders if (folder / "optimum.parquet").exists()]
@@ -261,6 +262,22 @@ def main() -> None:
     runs = pl.concat(all_runs, how="diagonal_relaxed")
     ceilings = pl.concat(all_ceilings) if all_ceilings else pl.DataFrame()
     report(runs, ceilings, args.out, names[0], pl.concat(all_optima, how="diagonal_relaxed") if all_optima else None)
+
+
+def unique_runs(runs: pl.DataFrame) -> pl.DataFrame:
+    """One row per run × suite: a run measured in two of the combined folders (e.g. the ``human``
+    baseline that every measurement repeats) is kept once when both copies agree on its CO2, and
+    is an error when they do not (the folders were measured with different code or settings)."""
+    key = ["controller", "scenario_key", "intersection", "seed", "suite"]
+    if runs.is_empty() or not set(key) <= set(runs.columns):
+        return runs
+    spread = runs.group_by(key).agg(copies=pl.len(), values=pl.col("co2_g_per_vehicle").n_unique())
+    differ = spread.filter(pl.col("values") > 1)
+    if differ.height:
+        first = differ.row(0, named=True)
+        raise SystemExit(f"--combine: {differ.height} runs differ between the folders, e.g. {first['controller']} "
+                         f"{first['scenario_key']} seed {first['seed']} ({first['suite']}): refusing to merge them")
+    return runs.unique(subset=key, keep="first", maintain_order=True)
 
 
 def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: str, optima: pl.DataFrame | None = None) -> None:

@@ -195,8 +195,13 @@ DEFAULT_VEHICLES = 50.0
 LEARNED_CPU_PER_STEP_S = 3.7e-3
 """A learned policy's observations and inference every step (2.4 CPU-s per 650 steps, fitted on
 the sample city's quick profile, 2026-12-16)."""
-PLAN_CPU_S = (0.8, 2.8)
-"""``plan``: CPU seconds per 650 steps on top of a model-based run, ``a + b × penetration``."""
+PLAN_CPU_S = (1.3, 2.9)
+"""``plan``: CPU seconds per 650 steps on top of a model-based run, ``a + b × penetration``.
+Refitted 2026-12-23 (issue-13 note, session 8) on the 1-m/s default with the session-7 kernel:
+SLC intersections 0, 10, 20, 30, peak, 600 steps, seed 0, penetration 0.2 and 1, CPU above the
+same ``human`` run, means per level (1.15–2.64 s at 0.2, 2.10–7.45 s at 1: a run can be 2× off
+either way; the fit was 0.8 + 2.8·p before, 1.2–1.4× short). Finer grids (``speed_step``,
+``tube``) cost more and are not modelled."""
 FIXED_CPU_S = 30.0
 """Start-up of the job: imports, worker processes, loading the suites, analysis and report."""
 
