@@ -786,11 +786,8 @@ fn tube(
     }
     let limit = input.speed_limit_mps;
     let coarse = speed_grid(limit, s.coarse_step);
-    let dv = coarse[1] - coarse[0];
     // The coarse grid's own shortest stage (as in `plan_with`).
-    let min_stage = s
-        .min_stage_m
-        .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
+    let min_stage = min_stage_for(s, limit, coarse[1] - coarse[0]);
     let coarse_stages = ((input.distance_m / min_stage).floor() as usize).clamp(1, s.stages);
     let coarse_ds = input.distance_m / coarse_stages as f64;
     let v0 = input.speed_mps.clamp(0.0, limit);
@@ -809,17 +806,7 @@ fn tube(
             _ => INF,
         }
     };
-    let coarse_cap = cap.max(coarse[1]);
-    let terminal: Vec<f64> = coarse
-        .iter()
-        .map(|&v| {
-            if v <= coarse_cap + 1e-9 {
-                value_at(v)
-            } else {
-                INF
-            }
-        })
-        .collect();
+    let terminal = capped_terminal(&coarse, |b| value_at(coarse[b]), cap.max(coarse[1]));
     let path = timed(
         &first,
         &st,
@@ -975,6 +962,22 @@ fn speed_grid(limit: f64, step: f64) -> Vec<f64> {
         .collect()
 }
 
+/// Shortest stage (m) on a speed grid of step `dv` up to `limit`: long enough to change speed by
+/// one grid step at the top speed within the acceleration bounds (else the grid locks the
+/// speed), Δs ≥ v·Δv / a, and no shorter than `s.min_stage_m`.
+fn min_stage_for(s: &PlanSettings, limit: f64, dv: f64) -> f64 {
+    s.min_stage_m
+        .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)))
+}
+
+/// Terminal values of the approach DP: the departure's value from each line speed up to `cap`.
+fn capped_terminal(grid: &[f64], value_at: impl Fn(usize) -> f64, cap: f64) -> Vec<f64> {
+    grid.iter()
+        .enumerate()
+        .map(|(b, &v)| if v <= cap + 1e-9 { value_at(b) } else { INF })
+        .collect()
+}
+
 /// Plan one vehicle (see the module documentation).
 pub fn plan_vehicle(
     input: &PlanInput,
@@ -1031,12 +1034,7 @@ fn plan_with(
     let line_nodes = |ds: f64, stages: usize, start: f64| -> Vec<f64> {
         (0..=stages).map(|i| start - ds * i as f64).collect()
     };
-    // A stage must be long enough to change speed by one grid step at the top speed within the
-    // acceleration bounds (else the grid locks the speed): Δs ≥ v·Δv / a.
-    let dv = grid[1] - grid[0];
-    let min_stage = s
-        .min_stage_m
-        .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
+    let min_stage = min_stage_for(s, limit, grid[1] - grid[0]);
     let s = &PlanSettings {
         min_stage_m: min_stage,
         ..s.clone()
@@ -1076,15 +1074,7 @@ fn plan_with(
     let st = stage(table, &grid, ds, s);
     let first = first_row(table, &grid, v0, ds, s);
     let cap = input.arrival_speed_cap_mps.max(grid[1]);
-    let terminal: Vec<f64> = (0..n)
-        .map(|b| {
-            if grid[b] <= cap + 1e-9 {
-                dep.value[b]
-            } else {
-                INF
-            }
-        })
-        .collect();
+    let terminal = capped_terminal(&grid, |b| dep.value[b], cap);
     let base_lambda = s.time_value_g_per_s;
     // A glide: its node speeds (`ds` apart from the vehicle), the fine grid index of its line
     // speed (where the departure starts), and its time and CO2 to the line.
@@ -2288,10 +2278,7 @@ mod tests {
             let limit = input.speed_limit_mps;
             let grid = speed_grid(limit, s.speed_step);
             let n = grid.len();
-            let dv = grid[1] - grid[0];
-            let min_stage = s
-                .min_stage_m
-                .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)));
+            let min_stage = min_stage_for(&s, limit, grid[1] - grid[0]);
             let s = PlanSettings {
                 min_stage_m: min_stage,
                 ..s
@@ -2306,15 +2293,7 @@ mod tests {
             let v0 = input.speed_mps.clamp(0.0, limit);
             let first = first_row(&table, &grid, v0, ds, &s);
             let cap = input.arrival_speed_cap_mps.max(grid[1]);
-            let terminal: Vec<f64> = (0..n)
-                .map(|b| {
-                    if grid[b] <= cap + 1e-9 {
-                        dep.value[b]
-                    } else {
-                        INF
-                    }
-                })
-                .collect();
+            let terminal = capped_terminal(&grid, |b| dep.value[b], cap);
             let window = (
                 input.earliest_s,
                 input.latest_s.min(input.earliest_s + s.slack_s),
