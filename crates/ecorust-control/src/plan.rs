@@ -24,7 +24,8 @@
 //!    (distance stage, speed, time bin) ([`timed`]) finds the cheapest approach that crosses in
 //!    the window (each cell keeps its cheapest label with its exact time; crossings later than
 //!    the window's opening are charged the value of time), pruned by a lower bound on the CO2
-//!    still to come when a stop profile is known to be cheaper. Stopping is the
+//!    still to come when a stop profile is known to be cheaper (with `tube_mps` > 0 and a fine
+//!    grid, only through the speeds near a coarse pass's profile: [`tube`]). Stopping is the
 //!    alternative: come to rest at the queue tail, idle until released, start again, depart; its
 //!    CO2 plus `stop_penalty_g` (default 10 g: what a standing start costs the lane) is compared
 //!    with the glide's and the cheaper profile is kept.
