@@ -157,7 +157,12 @@ class PlanSettings:
     first on the ``coarse_step`` grid and then on the fine grid only within ``tube`` m/s of that
     coarse profile, and the better of the two glides is kept (kernel ``tube``). On the kernel's
     timing set (4,000 plans, 0.25-m/s grid) ±1 / ±2 m/s cost 0.26× / 0.39× the whole grid's time
-    and their glides 1.2 % / 0.3 % more CO2; in SUMO see the issue-13 note, session 8."""
+    and their glides 1.2 % / 0.3 % more CO2. On 20 real Salt Lake City intersections (3 seeds, 600
+    steps, peak, 100 %, neuralmoves, 95 % bootstrap over intersections) ±1 / ±2 m/s give 3.31 %
+    [1.28, 5.28] / 3.44 % [1.18, 5.72] at 1.9 / 2.7× the default's CPU, against 2.93 % [0.65,
+    5.06] for the default and 4.44 % [2.36, 6.54] for the whole 0.25-m/s grid (about 10×): paired
+    with the default the gain is not shown (+0.37 [−0.58, 1.35] / +0.50 [−0.40, 1.54] points), so
+    it is off by default (issue-13 note, session 8)."""
     coarse_step: float = 1.0
     """Speed step (m/s) of the coarse pass of the tube."""
 
