@@ -789,7 +789,7 @@ fn tube(
     let coarse = speed_grid(limit, s.coarse_step);
     // The coarse grid's own shortest stage (as in `plan_with`).
     let min_stage = min_stage_for(s, limit, coarse[1] - coarse[0]);
-    let coarse_stages = ((input.distance_m / min_stage).floor() as usize).clamp(1, s.stages);
+    let coarse_stages = stage_count(input.distance_m, min_stage, s.stages);
     let coarse_ds = input.distance_m / coarse_stages as f64;
     let v0 = input.speed_mps.clamp(0.0, limit);
     let st = stage(table, &coarse, coarse_ds, s);
@@ -971,6 +971,11 @@ fn min_stage_for(s: &PlanSettings, limit: f64, dv: f64) -> f64 {
         .max(1.05 * (2.0 * limit * dv + dv * dv) / (2.0 * s.accel_max.min(-s.accel_min)))
 }
 
+/// Stages over `distance` m: as many as fit at `min_stage` m each, 1 to `most`.
+fn stage_count(distance: f64, min_stage: f64, most: usize) -> usize {
+    ((distance / min_stage).floor() as usize).clamp(1, most)
+}
+
 /// Terminal values of the approach DP: the departure's value from each line speed up to `cap`.
 fn capped_terminal(grid: &[f64], value_at: impl Fn(usize) -> f64, cap: f64) -> Vec<f64> {
     grid.iter()
@@ -1040,9 +1045,6 @@ fn plan_with(
         min_stage_m: min_stage,
         ..s.clone()
     };
-    let stages_for = |distance: f64| -> usize {
-        ((distance / s.min_stage_m).floor() as usize).clamp(1, s.stages)
-    };
     let mut buffers = (Vec::new(), Vec::new(), Vec::new());
     let idle = table.rate(0.0, 0.0);
 
@@ -1070,7 +1072,7 @@ fn plan_with(
     // Glide: approach DP, terminal = departure value, arrival speed capped. First without a
     // time constraint (value of time of the departure); when that crosses outside the window,
     // the (distance, speed, time) DP with the window as a hard constraint.
-    let stages = stages_for(input.distance_m);
+    let stages = stage_count(input.distance_m, s.min_stage_m, s.stages);
     let ds = input.distance_m / stages as f64;
     let st = stage(table, &grid, ds, s);
     let first = first_row(table, &grid, v0, ds, s);
@@ -1378,7 +1380,7 @@ fn stop_profile(
     let (mut co2, mut time) = (0.0, 0.0);
     let stop_node;
     if stand >= 0.5 * s.min_stage_m {
-        let stages = ((stand / s.min_stage_m).floor() as usize).clamp(1, s.stages);
+        let stages = stage_count(stand, s.min_stage_m, s.stages);
         let ds = stand / stages as f64;
         let st = stage(table, grid, ds, s);
         let first = first_row(table, grid, v0, ds, s);
@@ -1414,7 +1416,7 @@ fn stop_profile(
     let (mut restart_co2, mut restart_time) = (0.0, 0.0);
     let line_speed;
     if gap >= 0.5 * s.min_stage_m {
-        let stages = ((gap / s.min_stage_m).floor() as usize).clamp(1, s.stages);
+        let stages = stage_count(gap, s.min_stage_m, s.stages);
         let ds = gap / stages as f64;
         let st = stage(table, grid, ds, s);
         let first = first_row(table, grid, 0.0, ds, s);
@@ -2288,7 +2290,7 @@ mod tests {
                 continue;
             }
             let dep = departure(&table, &grid, &s);
-            let stages = ((input.distance_m / min_stage).floor() as usize).clamp(1, s.stages);
+            let stages = stage_count(input.distance_m, min_stage, s.stages);
             let ds = input.distance_m / stages as f64;
             let st = stage(&table, &grid, ds, &s);
             let v0 = input.speed_mps.clamp(0.0, limit);
