@@ -39,8 +39,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--reward-sharing", action="store_true", help="share rewards: mean over vehicles of the same lane group")
     parser.add_argument(
         "--residual-on", metavar="RULE",
-        help="train a residual policy on top of a rule: `anticipate[:SETTINGS]` (the signal-anticipation rule; "
-        "the network's action is added to the rule's)",
+        help="train a residual policy on top of a rule: `plan[:SETTINGS]` (controller plan; the network's "
+        "action, scaled to m/s², is added to plan's acceleration) or `anticipate[:SETTINGS]` (the "
+        "signal-anticipation rule; the network's action is added to the rule's)",
+    )
+    parser.add_argument(
+        "--alpha", type=float,
+        help="replace the variant's α (stop penalty of the reward), e.g. 0: under neuralmoves α pays for crawling",
     )
     parser.add_argument("--critic-warmup", type=int, help="first N updates train only the critic (default 0)")
     parser.add_argument("--teacher", metavar="RULE", help="warm start by behaviour cloning of a rule (`anticipate`) before PPO")
@@ -78,6 +83,8 @@ def _train(args: argparse.Namespace) -> int:
     env_options = {"reward_sharing": args.reward_sharing}
     if args.residual_on:
         env_options["residual_on"] = args.residual_on
+    if args.alpha is not None:
+        env_options["alpha"] = args.alpha
     if args.horizon is not None:
         env_options["horizon_steps"] = args.horizon
     jobs: list[tuple[str, str, Path]]

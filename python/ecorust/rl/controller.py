@@ -83,12 +83,23 @@ class PolicyController(Controller):
     """
 
     def __init__(self, policy: Policy | str | os.PathLike[str]):
+        from ecorust.rl.residual import ResidualBase, residual_kind
+
         self.policy = policy if isinstance(policy, Policy) else Policy.load(policy)
         self.name = f"policy:{self.policy.path}" if self.policy.path else "policy"
+        # A residual policy on `plan` corrects the planner's command (ecorust.rl.residual).
+        spec = self.policy.residual_on
+        self._residual = ResidualBase(spec) if residual_kind(spec) == "plan" else None
+
+    def reset(self, seed: int, context: dict[str, Any] | None = None) -> None:
+        if self._residual is not None:
+            self._residual.reset(seed, context)
 
     def act(self, observations: np.ndarray, vehicle_ids: Sequence[str]) -> np.ndarray:
         if len(observations) == 0:
             return np.zeros(0)
+        if self._residual is not None:
+            return self._residual.accelerations(observations, vehicle_ids, self.policy.mean(observations)[:, 0])
         return self.policy.accelerations(observations).astype(np.float64)
 
 
@@ -113,6 +124,12 @@ class AutoPolicyController(Controller):
         self.name = f"policy:auto:{variant}"
         self._shipped = set(shipped_partitions(self.root)[variant])
         self._plan = PlanController(parse_plan(plan))
+        # Planners by settings: the one that drives the partitions without a policy, and those
+        # under residual policies on `plan` (the same planner where the settings agree, so its
+        # vehicles see each other's plans).
+        self._planners: dict[Any, PlanController] = {self._plan.settings: self._plan}
+        self._context: dict[str, Any] | None = None
+        self._seed = 0
         self._by_lanes: dict[int, Policy | None] = {}
         self._phases_by_lanes: dict[int, int] = {}
         self._penetration = 1.0
@@ -129,7 +146,9 @@ class AutoPolicyController(Controller):
                 phases[leg.num_lane_in] = max(phases.get(leg.num_lane_in, 1), int(leg.phase_count or 1))
         self._phases_by_lanes = phases
         self._by_lanes = {}
-        self._plan.reset(seed, context)
+        self._seed, self._context = seed, context
+        for planner in self._planners.values():
+            planner.reset(seed, context)
 
     def _policy_for_lanes(self, lanes: int) -> Policy | None:
         """The shipped policy of the partition of ``lanes``-lane approaches, or ``None`` (→ ``plan``)."""
@@ -154,22 +173,43 @@ class AutoPolicyController(Controller):
         self._by_lanes[lanes] = policy
         return policy
 
+    def _planner_for(self, spec: str) -> PlanController:
+        """The planner under a residual policy on ``spec`` (``plan[:SETTINGS]``), reset for this run."""
+        from ecorust.control.plan import PlanController, parse_plan
+
+        settings = parse_plan(spec.partition(":")[2] or None)
+        if settings not in self._planners:
+            planner = self._planners[settings] = PlanController(settings)
+            planner.reset(self._seed, self._context)
+        return self._planners[settings]
+
     def act(self, observations: np.ndarray, vehicle_ids: Sequence[str]) -> np.ndarray:
+        from ecorust.rl.residual import plan_corrected, residual_kind
+
         out = np.full(len(observations), np.nan)
         if len(observations) == 0:
             return out
         lanes = np.maximum(np.rint(observations[:, _LANE_COUNT] * 6.0).astype(np.int64), 1)
-        planned = np.zeros(len(observations), dtype=bool)
+        # Per planner: its vehicles and their corrections (0 where `plan` drives alone).
+        planned: dict[int, tuple[PlanController, np.ndarray, np.ndarray]] = {}
+
+        def add(planner: PlanController, rows: np.ndarray, u_net: np.ndarray) -> None:
+            _, old_rows, old_u = planned.get(id(planner), (planner, np.zeros(0, np.int64), np.zeros(0)))
+            planned[id(planner)] = (planner, np.concatenate([old_rows, rows]), np.concatenate([old_u, u_net]))
+
         for count in np.unique(lanes):
             policy = self._policy_for_lanes(int(count))
-            rows = lanes == count
-            if policy is not None:
-                out[rows] = policy.accelerations(observations[rows])
+            rows = np.flatnonzero(lanes == count)
+            if policy is None:
+                add(self._plan, rows, np.zeros(len(rows)))
+            elif residual_kind(policy.residual_on) == "plan":
+                add(self._planner_for(policy.residual_on), rows, policy.mean(observations[rows])[:, 0].astype(np.float64))
             else:
-                planned |= rows
-        if planned.any():
-            chosen = np.flatnonzero(planned)
-            out[chosen] = self._plan.act(observations[chosen], [vehicle_ids[i] for i in chosen])
+                out[rows] = policy.accelerations(observations[rows])
+        for planner, rows, u_net in planned.values():
+            # Where `plan` drives alone (u_net = 0) this is its command clipped to the bounds,
+            # which is what the simulation applies for `plan` itself.
+            out[rows] = plan_corrected(planner.act(observations[rows], [vehicle_ids[i] for i in rows]), u_net)
         return out
 
 

@@ -31,12 +31,15 @@ Reward
     trajectory row. (α, β, υ) = (35, 3, 1) for π¹ and (10, 3, 1) for π² (DESIGN §4). With
     ``reward_sharing`` every vehicle gets the mean reward of the controlled vehicles on its edge
     (its lane group) at that step.
-Residual policies (``residual_on="anticipate"``)
-    The agent's action is a correction added to the normalised action of a rule of
-    :mod:`ecorust.rl.teacher` (the signal-anticipation rule): ``u = clip(u_rule + u_agent, −1, 1)``.
+Residual policies (``residual_on="anticipate"`` or ``"plan"``)
+    The agent's action is a correction of a rule (:mod:`ecorust.rl.residual`): of the
+    signal-anticipation rule of :mod:`ecorust.rl.teacher` in the normalised action space,
+    ``u = clip(u_rule + u_agent, −1, 1)``, or of controller ``plan`` (:mod:`ecorust.control.plan`)
+    in acceleration space, ``a = clip(a_plan + action_to_accel(u_agent), a_min, a_max)``.
     A policy that outputs 0 drives exactly like the rule, so PPO starts from a competent driver
     (residual policy learning) instead of from scratch. Exported policies record the rule and
-    add it back at inference (:class:`ecorust.rl.policy.Policy`).
+    add it back at inference (:class:`ecorust.rl.policy.Policy`,
+    :class:`ecorust.rl.controller.PolicyController`).
 Termination and truncation
     A vehicle that left the modeled approaches terminates; at the horizon every remaining agent
     is truncated. Steps with no controlled vehicle on the network are simulated without
@@ -57,6 +60,7 @@ from pettingzoo import ParallelEnv
 
 from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES, OBSERVATION_SIZE, Controller
 from ecorust.exceptions import ConfigError
+from ecorust.rl.residual import action_to_accel
 
 __all__ = [
     "EcoDrivingEnv",
@@ -104,13 +108,6 @@ def _feature_bounds() -> np.ndarray:
 
 #: ``float32[OBSERVATION_SIZE, 2]``: documented (low, high) of each observation feature.
 FEATURE_BOUNDS = _feature_bounds()
-
-
-def action_to_accel(u: np.ndarray) -> np.ndarray:
-    """Map normalised actions in [-1, 1] to accelerations (m/s²) within ``ACCEL_BOUNDS_MPS2``."""
-    low, high = ACCEL_BOUNDS_MPS2
-    u = np.clip(np.asarray(u, dtype=np.float64), -1.0, 1.0)
-    return np.where(u >= 0.0, u * high, -u * low)
 
 
 def eco_reward(speed_mps: np.ndarray, co2_g: np.ndarray, weights: RewardWeights) -> np.ndarray:
@@ -170,8 +167,11 @@ class EcoDrivingEnv(ParallelEnv):
     reward_sharing
         Give each vehicle the mean reward of the controlled vehicles on its edge.
     residual_on
-        ``None`` or a rule spec (``anticipate`` or ``anticipate:SETTINGS``): actions are
+        ``None`` or a rule spec (``anticipate[:SETTINGS]`` or ``plan[:SETTINGS]``): actions are
         corrections to the rule's (see the module docstring).
+    alpha
+        Replaces the variant's α (the stop penalty of the reward), e.g. 0 for the variant
+        without it (``data/policies/README.md``: under ``neuralmoves`` α pays for crawling).
     record
         Let SUMO write FCD and trip-info outputs (``simulation.finish()`` then returns the
         trajectories). Off by default: training never reads them, and they cost ≈ 30 % of
@@ -200,19 +200,26 @@ class EcoDrivingEnv(ParallelEnv):
         humidity_pct: float = 50.0,
         reward_sharing: bool = False,
         residual_on: str | None = None,
+        alpha: float | None = None,
         record: bool = False,
     ):
+        from dataclasses import replace
+
         from ecorust import scenarios
-        from ecorust.rl.teacher import parse_base
+        from ecorust.rl.residual import residual_base
 
         self.record = bool(record)
         self.residual_on = residual_on or None
-        self._base = parse_base(self.residual_on) if self.residual_on else None
+        self._residual = residual_base(self.residual_on)
 
         if weights is None:
             if variant not in VARIANTS:
                 raise ConfigError(f"variant must be one of {sorted(VARIANTS)}, got `{variant}`")
             weights = VARIANTS[variant]
+        if alpha is not None:
+            if not np.isfinite(alpha):
+                raise ConfigError(f"alpha must be finite, got `{alpha}`")
+            weights = replace(weights, alpha=float(alpha))
         if horizon_steps < 1 or warmup_steps < 0:
             raise ConfigError(f"need horizon_steps ≥ 1 and warmup_steps ≥ 0, got {horizon_steps}, {warmup_steps}")
         self.partition = _resolve_partition(partition)
@@ -238,6 +245,8 @@ class EcoDrivingEnv(ParallelEnv):
         self.episode_over = True
         self.environment: int | None = None
         self.simulation = None
+        self.simulation_seed: int | None = None
+        """Seed of the current episode's simulation (drawn from the environment's generator)."""
         self._suite = None
         self._rng = np.random.default_rng(0)
         self._model_index: dict[str, int] = {}
@@ -288,7 +297,10 @@ class EcoDrivingEnv(ParallelEnv):
             key=f"{self.partition_name}/env{environment}",
         )
         self.simulation = Simulation(scenario, _ExternalController(), record=self.record)
-        self.simulation.reset(seed=int(self._rng.integers(2**31 - 1)))
+        self.simulation_seed = int(self._rng.integers(2**31 - 1))
+        self.simulation.reset(seed=self.simulation_seed)
+        if self._residual is not None:
+            self._residual.reset(self.simulation_seed, {"simulation": self.simulation, "scenario": scenario})
         if self.warmup_steps:
             self.simulation.advance(self.warmup_steps)
         self.episode_over = False
@@ -366,10 +378,11 @@ class EcoDrivingEnv(ParallelEnv):
         for agent, action in actions.items():
             if agent in position:
                 u[position[agent]] = np.asarray(action, dtype=np.float64).reshape(-1)[0]
-        if self._base is not None:
-            u = np.where(np.isnan(u), np.nan, np.clip(u + self._base(last["values"]), -1.0, 1.0))
         # Agents without an action (NaN) are left to SUMO for this step.
-        accel = np.where(np.isnan(u), np.nan, action_to_accel(np.nan_to_num(u)))
+        if self._residual is not None:
+            accel = self._residual.accelerations(last["values"], last["ids"], u)
+        else:
+            accel = np.where(np.isnan(u), np.nan, action_to_accel(np.nan_to_num(u)))
         self.simulation.step(accel)
         self._steps_taken += 1
         now = self._observe()

@@ -168,14 +168,24 @@ class Policy:
                 np.tanh(h, out=h)
         return h.astype(np.float32)
 
+    @property
+    def residual_on(self) -> str | None:
+        """The rule spec of a residual policy (metadata ``action.residual_on``), or ``None``."""
+        return self.metadata.get("action", {}).get("residual_on") or None
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic normalised actions in [-1, 1], ``float32[N, action_dim]``.
 
-        A residual policy (metadata ``action.residual_on``, e.g. ``anticipate``) adds its rule's
-        normalised action to the network's mean before clipping, as in training.
+        A residual policy on ``anticipate`` adds its rule's normalised action to the network's
+        mean before clipping, as in training. A residual policy on ``plan`` needs the live
+        simulation (the planner's queue and plans): drive it through
+        :class:`ecorust.rl.controller.PolicyController` (``policy:PATH``), which adds ``plan``'s
+        acceleration (:mod:`ecorust.rl.residual`).
         """
         mean = self.mean(obs)
-        base = self.metadata.get("action", {}).get("residual_on")
+        base = self.residual_on
+        if base and str(base).partition(":")[0] == "plan":
+            raise ConfigError(f"policy `{self.path}` is residual on `{base}`: it needs a simulation; use controller `policy:PATH`")
         if base:
             from ecorust.rl.teacher import parse_base
 

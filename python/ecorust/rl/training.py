@@ -185,13 +185,17 @@ def train_policy(
     env_options = dict(env_options or {})
     defaults = dict(SUMO_PPO_DEFAULTS)
     if env_options.get("residual_on"):
-        from ecorust.rl.teacher import parse_base
+        from ecorust.rl.residual import ResidualBase
 
-        parse_base(env_options["residual_on"])  # a bad rule spec fails here, not in a worker
+        ResidualBase(env_options["residual_on"])  # a bad rule spec fails here, not in a worker
         defaults["initial_action_mean"] = 0.0  # a residual policy starts as its rule
     config = PPOConfig(**{**defaults, **(ppo_overrides or {})})
     train_ids, held_out = split_environments()
     weights = VARIANTS[variant]
+    if env_options.get("alpha") is not None:
+        from dataclasses import replace
+
+        weights = replace(weights, alpha=float(env_options["alpha"]))
     metadata = {
         "partition": partition_id,
         "partition_name": name,
@@ -232,6 +236,13 @@ def train_policy(
     return TrainingSummary(name, variant, Path(output), policy, result, final)
 
 
+#: How a residual policy's action combines with its rule (:mod:`ecorust.rl.residual`).
+_RESIDUAL_MEANING = {
+    "anticipate": "; residual policy: u = clip(rule's u + mean, -1, 1)",
+    "plan": "; residual policy on plan: accel = clip(plan's accel + (mean scaled as above), -max_decel, max_accel)",
+}
+
+
 def _export(model, output: Path, metadata: dict[str, Any], config: PPOConfig, updates: int, agent_steps: int,
             env_steps: int, wall_s: float, workers: int, final: dict[str, float]) -> Path:
     from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES
@@ -251,7 +262,7 @@ def _export(model, output: Path, metadata: dict[str, Any], config: PPOConfig, up
             "max_accel_mps2": float(ACCEL_BOUNDS_MPS2[1]),
             "max_decel_mps2": float(-ACCEL_BOUNDS_MPS2[0]),
             "meaning": "u in [-1, 1]; accel = u*max_accel for u >= 0, u*max_decel for u < 0 (deterministic: clipped mean)"
-            + ("; residual policy: u = clip(rule's u + mean, -1, 1)" if residual_on else ""),
+            + (_RESIDUAL_MEANING[str(residual_on).partition(":")[0]] if residual_on else ""),
             "residual_on": residual_on,
         },
         "training": {
