@@ -130,16 +130,21 @@ def evaluate(policies: list[str], environments: int, seeds: int, workers: int, h
     import json
     from pathlib import Path
 
-    from ecorust.rl.evaluate import evaluate_controllers, summarise_evaluation
+    from ecorust.rl.evaluate import evaluate_controllers, evaluation_intervals, summarise_evaluation
     from ecorust.rl.training import split_environments
 
     partition = json.loads((Path(policies[0]) / "policy.json").read_text())["partition"]
-    controllers = {"human": "human", "glosa": "glosa", "anticipate": "anticipate"}
+    # `plan` is the bar a policy must clear to be shipped into policy:auto (data/policies/README.md).
+    controllers = {"human": "human", "glosa": "glosa", "anticipate": "anticipate", "plan": "plan"}
     for path in policies:
         meta = json.loads((Path(path) / "policy.json").read_text())
         if meta["partition"] != partition:
             raise SystemExit(f"{path} is partition {meta['partition']}, not {partition}")
-        controllers[meta["variant"]] = f"policy:{path}"
+        label = meta["variant"]
+        alpha = (meta.get("reward") or {}).get("alpha")
+        if label in controllers or (alpha is not None and alpha != {"pi1": 35.0, "pi2": 10.0}.get(label)):
+            label = f"{label} ({Path(path).name})"
+        controllers[label] = f"policy:{path}"
     held_out = split_environments()[1][:environments].tolist()
     start = time.perf_counter()
     frame = evaluate_controllers(partition, controllers, held_out, seeds=range(seeds), workers=workers, horizon_steps=horizon)
@@ -153,6 +158,14 @@ def evaluate(policies: list[str], environments: int, seeds: int, workers: int, h
     for row in summary.iter_rows(named=True):
         print(f"| {row['controller']} | {row['co2_g_per_vehicle']:.1f} | {row['co2_cut_pct']:.1f} | "
               f"{row['co2_cut_env_median_pct']:.1f} | {row['throughput_vph']:.0f} | {row['throughput_ok_share']:.0%} |")
+    intervals = evaluation_intervals(frame, reference="plan")
+    print("\n95 % bootstrap over environments (each with its seeds), neuralmoves, default condition:")
+    print("| controller | CO2 cut vs human % [95 %] | throughput vs human % [95 %] | minus plan, points [95 %] |")
+    print("|---|---|---|---|")
+    for row in intervals.iter_rows(named=True):
+        print(f"| {row['controller']} | {row['co2_cut_pct']:.2f} [{row['co2_cut_low']:.2f}, {row['co2_cut_high']:.2f}] | "
+              f"{row['throughput_pct']:+.2f} [{row['throughput_low']:+.2f}, {row['throughput_high']:+.2f}] | "
+              f"{row['minus_reference_pts']:+.2f} [{row['minus_reference_low']:+.2f}, {row['minus_reference_high']:+.2f}] |")
 
 
 def bound(partition: str, environments: int, seeds: int, workers: int, horizon: int, output: str | None) -> None:

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import polars as pl
 
-__all__ = ["evaluate_controllers", "summarise_evaluation", "signal_free_bound"]
+__all__ = ["evaluate_controllers", "summarise_evaluation", "evaluation_intervals", "signal_free_bound"]
 
 logger = logging.getLogger(__name__)
 
@@ -120,6 +120,57 @@ def summarise_evaluation(frame: pl.DataFrame, baseline: str = "human") -> pl.Dat
         pl.len().alias("environments"),
     )
     return summary.sort("controller")
+
+
+def evaluation_intervals(
+    frame: pl.DataFrame, baseline: str = "human", reference: str | None = "plan", draws: int = 4000, seed: int = 0,
+) -> pl.DataFrame:
+    """CO2 cut and throughput change against ``baseline`` with 95 % bootstrap intervals over environments.
+
+    The unit of the bootstrap is the environment (with all its seeds; the runs of one
+    environment share its demand). Per controller: ``co2_cut_pct`` = 100·(1 − Σ CO2/veh / Σ the
+    baseline's) over the resampled environments' seed means, with ``co2_cut_low``/``high``;
+    ``throughput_pct`` the change of mean throughput, likewise; and, where ``reference`` (e.g.
+    ``plan``) is in the frame, ``minus_reference_pts`` = its cut subtracted from this one's, in
+    points, paired (the same resamples), with ``minus_reference_low``/``high``. A policy is at
+    least as good as the reference within the interval when ``minus_reference_high ≥ 0``.
+    """
+    per_env = frame.filter(~pl.col("failed")).group_by("environment", "controller").agg(
+        pl.col("co2_g_per_vehicle").mean(), pl.col("throughput_vph").mean()
+    )
+    wide = {
+        column: per_env.pivot(on="controller", index="environment", values=column).sort("environment").drop_nulls()
+        for column in ("co2_g_per_vehicle", "throughput_vph")
+    }
+    if baseline not in wide["co2_g_per_vehicle"].columns:
+        raise ValueError(f"baseline `{baseline}` is not in the evaluation")
+    environments = wide["co2_g_per_vehicle"].height
+    picks = np.random.default_rng(seed).integers(0, environments, size=(draws, environments))
+
+    def change(column: str, label: str) -> tuple[float, np.ndarray]:
+        values, base = wide[column][label].to_numpy(), wide[column][baseline].to_numpy()
+        point = 100.0 * (1.0 - values.sum() / base.sum())
+        return point, 100.0 * (1.0 - values[picks].sum(axis=1) / base[picks].sum(axis=1))
+
+    controllers = [c for c in wide["co2_g_per_vehicle"].columns if c not in ("environment", baseline)]
+    ref = change("co2_g_per_vehicle", reference) if reference in controllers else None
+    rows = []
+    for label in controllers:
+        cut, cut_draws = change("co2_g_per_vehicle", label)
+        through, through_draws = change("throughput_vph", label)
+        row = {
+            "controller": label, "environments": environments,
+            "co2_cut_pct": cut, "co2_cut_low": float(np.percentile(cut_draws, 2.5)), "co2_cut_high": float(np.percentile(cut_draws, 97.5)),
+            # change(throughput) is 100·(1 − x/base); the change of throughput is its negative.
+            "throughput_pct": -through, "throughput_low": -float(np.percentile(through_draws, 97.5)),
+            "throughput_high": -float(np.percentile(through_draws, 2.5)),
+        }
+        if ref is not None:
+            difference = cut_draws - ref[1]
+            row.update(minus_reference_pts=cut - ref[0], minus_reference_low=float(np.percentile(difference, 2.5)),
+                       minus_reference_high=float(np.percentile(difference, 97.5)))
+        rows.append(row)
+    return pl.DataFrame(rows)
 
 
 def _complete_vehicle_co2(result, suite) -> pl.DataFrame:

@@ -125,3 +125,27 @@ def test_policy_residual_on_plan_with_a_zero_network_reproduces_plan(sumo_availa
     pushed = _zero_policy("plan")
     pushed.biases[0][:] = -0.3
     assert not run(scenario, PolicyController(pushed), seed=1, safety=False).trajectories.select(columns).sort("vehicle_id", "t").equals(expected)
+
+
+def test_evaluation_intervals_known_answers():
+    """Every environment cut by exactly 10 % (reference 5 %): the point and both bounds are 10 (and +5 points)."""
+    import polars as pl
+
+    from ecorust.rl.evaluate import evaluation_intervals
+
+    rows = []
+    for environment, base in enumerate([100.0, 200.0, 150.0, 120.0]):
+        for seed in range(2):
+            for label, factor, through in (("human", 1.0, 1000.0), ("plan", 0.95, 1010.0), ("pi1", 0.9, 990.0)):
+                rows.append({"environment": environment, "seed": seed, "controller": label, "co2_g_per_vehicle": base * factor,
+                             "throughput_vph": through, "failed": False})
+    table = evaluation_intervals(pl.DataFrame(rows), reference="plan").sort("controller")
+    pi1 = table.row(0, named=True)
+    assert pi1["controller"] == "pi1"
+    assert pi1["co2_cut_pct"] == pytest.approx(10.0) and pi1["co2_cut_low"] == pytest.approx(10.0) and pi1["co2_cut_high"] == pytest.approx(10.0)
+    assert pi1["minus_reference_pts"] == pytest.approx(5.0) and pi1["minus_reference_low"] == pytest.approx(5.0)
+    assert pi1["throughput_pct"] == pytest.approx(-1.0) and table.row(1, named=True)["throughput_pct"] == pytest.approx(1.0)
+    # Environments that differ: the interval is wide enough to hold the point, and a failed run is left out.
+    rows[0]["co2_g_per_vehicle"], rows[-1]["failed"] = 50.0, True
+    spread = evaluation_intervals(pl.DataFrame(rows), reference=None).filter(pl.col("controller") == "pi1").row(0, named=True)
+    assert spread["co2_cut_low"] <= spread["co2_cut_pct"] <= spread["co2_cut_high"] and "minus_reference_pts" not in spread
