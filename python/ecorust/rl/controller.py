@@ -2,7 +2,8 @@
 
 ``policy:PATH``
     One exported policy (a folder with ``policy.safetensors`` + ``policy.json``, or one of the
-    two files) drives every controlled vehicle.
+    two files) drives every controlled vehicle. A residual policy on ``plan`` runs the planner
+    underneath and corrects its acceleration (:mod:`ecorust.rl.residual`).
 ``policy:auto`` / ``policy:auto:pi1`` / ``policy:auto:pi2`` / ``policy:auto:pi2@DIR``
     Picks, per controlled vehicle, the shipped policy of its partition: the scenario's adoption
     level (:attr:`Scenario.penetration`, which must be an adoption level) and the lane/phase
@@ -13,7 +14,9 @@
     and variant as shipped (held-out evaluation at least as good as ``plan`` within its 95 %
     interval; see ``data/policies/README.md``); every other partition is driven by controller
     ``plan`` (:mod:`ecorust.control.plan`) — never by human driving — and one log line per
-    partition says so.
+    partition says so. The vehicles driven by ``plan`` and those of residual policies on ``plan``
+    with the same settings share one planner (one kernel call per step; they see each other's
+    plans, as in controller ``plan``).
 
 :mod:`ecorust.control` registers ``policy`` explicitly (its factory calls
 :func:`policy_controller`).
