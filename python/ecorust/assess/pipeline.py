@@ -690,6 +690,14 @@ def _default_candidates(notes: list[str], variants: Sequence[str] = ("pi1", "pi2
     from ecorust.control import available_controllers
 
     candidates = [c for c in _learned_candidates(notes) if c.rsplit(":", 1)[-1] in variants]
+    if candidates and not plan:
+        # policy:auto drives every vehicle through the planner (plan on the partitions without a
+        # selected policy, and under every residual policy on plan): it costs a plan run.
+        notes.append(f"{', '.join(f'`{c}`' for c in candidates)} not a default candidate of this profile: "
+                     "`policy:auto` drives every vehicle through `plan` (its fall-back, and the rule under "
+                     "the shipped residual policies), which this profile leaves out for its cost; add it "
+                     "with --controller.")
+        candidates = []
     if "plan" in available_controllers():
         if plan:
             candidates.append("plan")

@@ -8,10 +8,12 @@ budget and the printed estimate).
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["PROFILES", "Profile", "Run", "pick_intersections", "pick_within_budget", "plan_runs", "run_cost_s"]
+__all__ = ["PROFILES", "Profile", "Run", "pick_intersections", "pick_within_budget", "plan_runs", "run_cost_s", "drives_with_plan"]
 
 BASELINE = "human"
 
@@ -64,7 +66,10 @@ class Profile:
         Human-driver IDM source (``None``: the simulator's default; see
         :func:`ecorust.sumo.vehicles.load_idm_distribution`).
     learned_variants
-        The shipped policy variants (``pi1``, ``pi2``) among the default candidates.
+        The shipped policy variants (``pi1``, ``pi2``) among the default candidates, as
+        ``policy:auto:VARIANT`` — only where ``plan_candidate`` is on, since ``policy:auto``
+        drives every vehicle through ``plan`` (its fall-back, and the rule under the residual
+        policies on ``plan``); otherwise they are left out with a note.
     plan_candidate
         ``plan`` among the default candidates (when registered). The quick profile leaves it
         out: measured on 6 Salt Lake City intersections × 2 seeds (600 steps, 100 % adoption,
@@ -114,8 +119,9 @@ PROFILES: dict[str, Profile] = {
     # level; a 200-s measured window, safety (SSM) on the first seed at peak of a third of the
     # intersections, stress runs (+25 %) only for candidates that pass the cheaper constraints.
     # Scored under the default suite and the two other opinions (a re-score, not a re-run).
-    # One learned variant (π¹; a learned run costs ≈ 2.4 model runs): `--controller
-    # policy:auto:pi2` adds the other, `--profile full` has both.
+    # No `plan` and hence no `policy:auto` (which drives through `plan`: a plan run's cost, 5–6×
+    # a human run at 100 %): `--controller plan` / `--controller policy:auto:pi1` add them,
+    # `--profile full` has plan and both learned variants.
     "quick": Profile(
         name="quick", max_intersections=None, penetrations=(0.1, 0.2, 0.5, 1.0), hours=("peak", "off_peak"),
         seeds=3, warmup_steps=50, horizon_steps=400, inflow_increases_pct=(0.0, 25.0), stress_seeds=1,
@@ -220,9 +226,37 @@ def run_cost_s(profile: Profile, run: Run, vehicle_steps: float | None = None) -
         cost += SAFETY_CPU_PER_VEHICLE_PAIR_STEP_S * vehicle_steps * vehicle_steps / max(profile.horizon_steps, 1)
     if run.controller.startswith("policy"):
         cost += LEARNED_CPU_PER_STEP_S * steps
-    if run.controller == "plan" or run.controller.startswith("plan:"):
+    if drives_with_plan(run.controller):
         cost += (PLAN_CPU_S[0] + PLAN_CPU_S[1] * run.penetration) * steps / 650
     return cost
+
+
+def drives_with_plan(controller: str) -> bool:
+    """Whether a controller's vehicles go through the planner of controller ``plan``.
+
+    ``plan[:SETTINGS]``; every ``policy:auto…`` (``plan`` drives each partition without a
+    selected policy, and sits under every residual policy on ``plan``); a ``policy:PATH`` whose
+    ``policy.json`` says ``"residual_on": "plan…"`` (read once per path; an unreadable file
+    counts as no planner — the run itself reports it).
+    """
+    if controller == "plan" or controller.startswith("plan:"):
+        return True
+    if controller == "policy:auto" or controller.startswith("policy:auto:"):
+        return True
+    if controller.startswith("policy:"):
+        return _policy_residual_on(controller[len("policy:"):]).startswith("plan")
+    return False
+
+
+@functools.lru_cache(maxsize=256)
+def _policy_residual_on(path: str) -> str:
+    from ecorust.rl.policy import policy_metadata_path
+
+    try:
+        action = json.loads(policy_metadata_path(path).read_text()).get("action") or {}
+        return str(action.get("residual_on") or "")
+    except (OSError, ValueError, AttributeError):
+        return ""
 
 
 def pick_intersections(ids: list, count: int | None) -> list:

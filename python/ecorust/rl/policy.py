@@ -27,7 +27,7 @@ import numpy as np
 
 from ecorust.exceptions import ConfigError, ModelError
 
-__all__ = ["Policy", "export_policy", "POLICY_FORMAT", "git_commit"]
+__all__ = ["Policy", "export_policy", "POLICY_FORMAT", "git_commit", "policy_metadata_path"]
 
 POLICY_FORMAT = "ecorust-policy/1"
 WEIGHTS_FILE = "policy.safetensors"
@@ -57,6 +57,11 @@ def _paths(path: str | os.PathLike[str]) -> tuple[Path, Path]:
     if path.suffix == ".safetensors":
         return path, path.with_suffix(".json")
     return path / WEIGHTS_FILE, path / METADATA_FILE
+
+
+def policy_metadata_path(path: str | os.PathLike[str]) -> Path:
+    """The ``policy.json`` of a policy folder, or of its ``.json``/``.safetensors`` file."""
+    return _paths(path)[1]
 
 
 def export_policy(model: Any, path: str | os.PathLike[str], metadata: dict[str, Any]) -> Path:

@@ -128,3 +128,42 @@ def test_safety_sample_spreads_a_share_of_the_intersections():
     sample = safety_sample(ids, 1 / 3)
     assert len(sample) == 8 and {"0", "23"} <= sample
     assert safety_sample(ids, 1.0) == set(ids) and safety_sample(ids, 0.0) == set()
+
+
+def _selected_policy_data(root, residual_on):
+    """A policy folder with one selected partition (only the metadata: candidates and costs read no weights)."""
+    import json
+
+    folder = root / "adoption100-lanes1-phases1" / "pi1"
+    folder.mkdir(parents=True)
+    (folder / "policy.json").write_text(json.dumps({"action": {"residual_on": residual_on}}))
+    (root / "selection.json").write_text(json.dumps({"pi1": ["adoption100-lanes1-phases1"], "pi2": []}))
+    return folder
+
+
+def test_learned_candidates_come_only_with_plan_since_policy_auto_drives_through_it(tmp_path, monkeypatch):
+    import ecorust.rl.controller as controller
+
+    _selected_policy_data(tmp_path, "plan")
+    monkeypatch.setattr(controller, "POLICY_DATA", tmp_path)
+    notes: list[str] = []
+    assert pipeline._default_candidates(notes, ("pi1",), plan=True) == ["policy:auto:pi1", "plan", "glosa"]
+    assert pipeline._default_candidates(notes, ("pi1",), plan=False) == ["glosa"]
+    assert any("`policy:auto:pi1` not a default candidate" in note for note in notes)
+
+
+def test_runs_through_the_planner_are_priced_as_plan_runs(tmp_path):
+    from ecorust.assess.profiles import drives_with_plan
+
+    on_plan = _selected_policy_data(tmp_path / "a", "plan")
+    on_rule = _selected_policy_data(tmp_path / "b", "anticipate")
+    assert drives_with_plan("plan") and drives_with_plan("plan:replan=1") and drives_with_plan("policy:auto:pi2")
+    assert drives_with_plan(f"policy:{on_plan}") and drives_with_plan(f"policy:{on_plan / 'policy.safetensors'}")
+    assert not drives_with_plan(f"policy:{on_rule}") and not drives_with_plan("glosa")
+    assert not drives_with_plan(f"policy:{tmp_path / 'missing'}")
+    quick = PROFILES["quick"]
+    run = Run(hour="peak", controller="glosa", penetration=1.0, inflow_increase_pct=0.0, replicate=0, score=True, safety=False)
+    cost = {c: run_cost_s(quick, replace(run, controller=c), 20_000.0) for c in ("glosa", "plan", f"policy:{on_rule}", f"policy:{on_plan}")}
+    # A residual policy on plan costs a plan run plus the network; on a rule, a model run plus the network.
+    assert cost[f"policy:{on_plan}"] - cost["plan"] == pytest.approx(cost[f"policy:{on_rule}"] - cost["glosa"])
+    assert cost["plan"] > cost[f"policy:{on_rule}"] > cost["glosa"]
