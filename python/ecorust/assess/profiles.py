@@ -244,19 +244,22 @@ def drives_with_plan(controller: str) -> bool:
     if controller == "policy:auto" or controller.startswith("policy:auto:"):
         return True
     if controller.startswith("policy:"):
-        return _policy_residual_on(controller[len("policy:"):]).startswith("plan")
+        return _policy_residual_kind(controller[len("policy:"):]) == "plan"
     return False
 
 
 @functools.lru_cache(maxsize=256)
-def _policy_residual_on(path: str) -> str:
+def _policy_residual_kind(path: str) -> str | None:
+    """The rule under the policy at ``path`` (:func:`ecorust.rl.residual.residual_kind`), ``None`` if unreadable."""
+    from ecorust.exceptions import ConfigError
     from ecorust.rl.policy import policy_metadata_path
+    from ecorust.rl.residual import residual_kind
 
     try:
         action = json.loads(policy_metadata_path(path).read_text()).get("action") or {}
-        return str(action.get("residual_on") or "")
-    except (OSError, ValueError, AttributeError):
-        return ""
+        return residual_kind(action.get("residual_on"))
+    except (OSError, ValueError, AttributeError, ConfigError):
+        return None
 
 
 def pick_intersections(ids: list, count: int | None) -> list:

@@ -51,7 +51,7 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -70,6 +70,7 @@ __all__ = [
     "CRITIC_FEATURES",
     "action_to_accel",
     "eco_reward",
+    "with_alpha",
 ]
 
 logger = logging.getLogger(__name__)
@@ -86,6 +87,16 @@ class RewardWeights:
 
 #: The study's two policies per partition (DESIGN §4).
 VARIANTS: dict[str, RewardWeights] = {"pi1": RewardWeights(35.0, 3.0, 1.0), "pi2": RewardWeights(10.0, 3.0, 1.0)}
+
+
+def with_alpha(weights: RewardWeights, alpha: float | None) -> RewardWeights:
+    """``weights`` with α replaced (``None``: unchanged); raises :class:`ConfigError` if not finite."""
+    if alpha is None:
+        return weights
+    if not np.isfinite(alpha):
+        raise ConfigError(f"alpha must be finite, got `{alpha}`")
+    return replace(weights, alpha=float(alpha))
+
 
 #: Critic-only features appended to the actor observation (see the module docstring).
 CRITIC_FEATURES = ("edge_density", "edge_mean_speed", "edge_halting_share", "episode_progress")
@@ -203,8 +214,6 @@ class EcoDrivingEnv(ParallelEnv):
         alpha: float | None = None,
         record: bool = False,
     ):
-        from dataclasses import replace
-
         from ecorust import scenarios
         from ecorust.rl.residual import residual_base
 
@@ -216,10 +225,7 @@ class EcoDrivingEnv(ParallelEnv):
             if variant not in VARIANTS:
                 raise ConfigError(f"variant must be one of {sorted(VARIANTS)}, got `{variant}`")
             weights = VARIANTS[variant]
-        if alpha is not None:
-            if not np.isfinite(alpha):
-                raise ConfigError(f"alpha must be finite, got `{alpha}`")
-            weights = replace(weights, alpha=float(alpha))
+        weights = with_alpha(weights, alpha)
         if horizon_steps < 1 or warmup_steps < 0:
             raise ConfigError(f"need horizon_steps ≥ 1 and warmup_steps ≥ 0, got {horizon_steps}, {warmup_steps}")
         self.partition = _resolve_partition(partition)

@@ -188,8 +188,10 @@ class Policy:
         acceleration (:mod:`ecorust.rl.residual`).
         """
         mean = self.mean(obs)
+        from ecorust.rl.residual import residual_kind
+
         base = self.residual_on
-        if base and str(base).partition(":")[0] == "plan":
+        if residual_kind(base) == "plan":
             raise ConfigError(f"policy `{self.path}` is residual on `{base}`: it needs a simulation; use controller `policy:PATH`")
         if base:
             from ecorust.rl.teacher import parse_base

@@ -176,7 +176,7 @@ def train_policy(
     TrainingSummary
     """
     from ecorust import scenarios
-    from ecorust.rl.env import VARIANTS, _resolve_partition
+    from ecorust.rl.env import VARIANTS, _resolve_partition, with_alpha
 
     if variant not in VARIANTS:
         raise ConfigError(f"variant must be one of {sorted(VARIANTS)}, got `{variant}`")
@@ -191,11 +191,7 @@ def train_policy(
         defaults["initial_action_mean"] = 0.0  # a residual policy starts as its rule
     config = PPOConfig(**{**defaults, **(ppo_overrides or {})})
     train_ids, held_out = split_environments()
-    weights = VARIANTS[variant]
-    if env_options.get("alpha") is not None:
-        from dataclasses import replace
-
-        weights = replace(weights, alpha=float(env_options["alpha"]))
+    weights = with_alpha(VARIANTS[variant], env_options.get("alpha"))  # a bad α fails here, not in a worker
     metadata = {
         "partition": partition_id,
         "partition_name": name,
@@ -248,6 +244,7 @@ def _export(model, output: Path, metadata: dict[str, Any], config: PPOConfig, up
     from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES
     from ecorust.rl.env import CRITIC_FEATURES, FEATURE_BOUNDS
     from ecorust.rl.policy import export_policy, git_commit
+    from ecorust.rl.residual import residual_kind
 
     residual_on = (metadata.get("env_options") or {}).get("residual_on")
     policy_metadata = {
@@ -262,7 +259,7 @@ def _export(model, output: Path, metadata: dict[str, Any], config: PPOConfig, up
             "max_accel_mps2": float(ACCEL_BOUNDS_MPS2[1]),
             "max_decel_mps2": float(-ACCEL_BOUNDS_MPS2[0]),
             "meaning": "u in [-1, 1]; accel = u*max_accel for u >= 0, u*max_decel for u < 0 (deterministic: clipped mean)"
-            + (_RESIDUAL_MEANING[str(residual_on).partition(":")[0]] if residual_on else ""),
+            + (_RESIDUAL_MEANING[residual_kind(residual_on)] if residual_on else ""),
             "residual_on": residual_on,
         },
         "training": {
