@@ -333,11 +333,13 @@ def best(runs: list[tuple[Clock, int]]) -> tuple[Clock, int]:
     return clock, runs[0][1]
 
 
-def bench_plan(steps: int, repeat: int, dataset: str | None, intersection: str) -> int:
-    """Controller ``plan`` at 100 % vs ``human`` (same scenario and seed): run-speed ratio and µs per plan."""
+def bench_plan(steps: int, repeat: int, dataset: str | None, intersection: str, specs: list[str] | None = None) -> int:
+    """Controllers ``plan[:SETTINGS]`` at 100 % vs ``human`` (same scenario and seed): run-speed ratio and µs per plan."""
     import time as _time
 
-    from ecorust.control.plan import PlanController
+    from ecorust.control.plan import PlanController, parse_plan
+
+    specs = specs or ["plan"]
 
     if dataset:
         from ecorust.sumo import dataset_scenario
@@ -349,17 +351,19 @@ def bench_plan(steps: int, repeat: int, dataset: str | None, intersection: str) 
         def make(p):
             return scenario(p, steps)
         workload = f"4-way, 2 lanes, 600 veh/h per approach, {steps} steps"
-    rows = {"human": [], "plan": []}
-    per_plan = []
+    rows: dict[str, list] = {"human": [], **{spec: [] for spec in specs}}
+    per_plan: dict[str, list] = {spec: [] for spec in specs}
     loads = []
     for _ in range(max(1, repeat)):
         for label in rows:
-            controller = PlanController() if label == "plan" else "human"
-            simulation = Simulation(make(1.0 if label == "plan" else 0.0), controller, record=True)
+            planned = label != "human"
+            settings = label.partition(":")[2] or None
+            controller = PlanController(parse_plan(settings)) if planned else "human"
+            simulation = Simulation(make(1.0 if planned else 0.0), controller, record=True)
             simulation.reset(0)
             acting = 0.0
             with Clock() as clock:
-                if label == "plan":
+                if planned:
                     act = simulation.controller.act
                     while not simulation.done:
                         observation = simulation.observations()
@@ -373,21 +377,23 @@ def bench_plan(steps: int, repeat: int, dataset: str | None, intersection: str) 
                 else:
                     simulation.advance()
                 simulation.finish_raw()
-            if label == "plan":
+            if planned:
                 plans = simulation.controller.plans_made
-                per_plan.append((acting / max(plans, 1) * 1e6, plans))
+                per_plan[label].append((acting / max(plans, 1) * 1e6, plans))
             simulation.close()
             rows[label].append(clock)
             loads.append(os.getloadavg()[0])
     human = min(rows["human"], key=lambda c: c.wall)
-    plan = min(rows["plan"], key=lambda c: c.wall)
-    micro, plans = min(per_plan)
     print(f"workload: {workload}, seed 0; load {min(loads):.1f}–{max(loads):.1f}; fastest of {repeat}")
-    print("| run | wall s | CPU s | speed vs human (wall) | speed vs human (CPU) |")
-    print("|---|---|---|---|---|")
-    print(f"| human p=0 | {human.wall:.2f} | {human.cpu:.2f} | 1.00 | 1.00 |")
-    print(f"| plan p=1 | {plan.wall:.2f} | {plan.cpu:.2f} | {human.wall / plan.wall:.2f} | {human.cpu / plan.cpu:.2f} |")
-    print(f"plans made: {plans}; controller time per vehicle-plan (incl. following plans between re-plans): {micro:.0f} µs")
+    print("| run | wall s | CPU s | speed vs human (wall) | speed vs human (CPU) | plans | µs per vehicle-plan |")
+    print("|---|---|---|---|---|---|---|")
+    print(f"| human p=0 | {human.wall:.2f} | {human.cpu:.2f} | 1.00 | 1.00 | | |")
+    for spec in specs:
+        plan = min(rows[spec], key=lambda c: c.wall)
+        micro, plans = min(per_plan[spec])
+        print(f"| {spec} p=1 | {plan.wall:.2f} | {plan.cpu:.2f} | {human.wall / plan.wall:.2f} | "
+              f"{human.cpu / plan.cpu:.2f} | {plans} | {micro:.0f} |")
+    print("µs per vehicle-plan: controller time per plan made, following the plans between re-plans included")
     return 0
 
 
@@ -446,13 +452,17 @@ def main() -> int:
     parser.add_argument("--plan", action="store_true", help="only: controller plan at 100 %% vs human (speed ratio, µs per plan)")
     parser.add_argument("--dataset", default=None, help="with --plan: a dataset (e.g. the Salt Lake City folder)")
     parser.add_argument("--intersection", default="0", help="with --plan --dataset: intersection id")
+    parser.add_argument("--plan-specs", default=None,
+                        help="with --plan: `;`-separated controller specs to time (default `plan`), "
+                             "e.g. 'plan;plan:min_stage=15'")
     parser.add_argument("--steps", type=int, default=1800)
     parser.add_argument("--traci-steps", type=int, default=600, help="TraCI is slow: fewer steps (rate is per vehicle-step)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per mode (interleaved); the fastest is reported")
     args = parser.parse_args()
     tempfile.tempdir = tempfile.gettempdir()
     if args.plan:
-        return bench_plan(args.steps, args.repeat, args.dataset, args.intersection)
+        specs = [spec.strip() for spec in args.plan_specs.split(";") if spec.strip()] if args.plan_specs else None
+        return bench_plan(args.steps, args.repeat, args.dataset, args.intersection, specs)
     if args.targets:
         return bench_targets(args.dataset, args.targets.split(","), args.seeds, args.steps, args.workers, args.controllers)
     steps = args.steps

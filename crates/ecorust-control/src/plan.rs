@@ -2163,9 +2163,15 @@ mod tests {
             kinds[p.kind.code() as usize] += 1;
         }
         eprintln!(
-            "{:.1} µs per plan over {} plans (free/glide/stop {kinds:?})",
+            "{:.1} µs per plan over {} plans (free/glide/stop {kinds:?}); {:.2} g per plan (finite ones, summed over all plans)",
             1e6 * elapsed / plans.len() as f64,
-            plans.len()
+            plans.len(),
+            plans
+                .iter()
+                .map(|p| p.co2_g)
+                .filter(|c| c.is_finite())
+                .sum::<f64>()
+                / plans.len() as f64
         );
         let text: String = plans
             .iter()

@@ -165,6 +165,10 @@ class PlanSettings:
     it is off by default (issue-13 note, session 8)."""
     coarse_step: float = 1.0
     """Speed step (m/s) of the coarse pass of the tube."""
+    min_stage: float = 3.0
+    """Shortest distance stage (m) of the DP (the kernel lengthens it further so that one speed step
+    is reachable at the top speed: about 8.7 m at 16 m/s on the 1-m/s grid). Fewer, longer stages
+    make the grid's smallest acceleration, about v·Δv/Δs, finer."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
@@ -175,6 +179,7 @@ class PlanSettings:
             "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
             "stop_penalty_g": self.stop_penalty, "tube_mps": self.tube, "coarse_step": self.coarse_step,
+            "min_stage_m": self.min_stage,
         }
 
 

@@ -77,6 +77,20 @@ def test_a_speed_tube_plans_about_as_the_whole_fine_grid(car, distance, speed, e
         assert tube["co2_g"] <= 1.03 * whole["co2_g"], (width, tube["co2_g"], whole["co2_g"])
 
 
+def test_min_stage_sets_the_approach_stage_length(car):
+    # 200 m to the line: the default's shortest stage on the 1-m/s grid (about 7 m at 14 m/s) gives
+    # the full 20 stages of 10 m; `min_stage=50` gives 200 / 50 = 4 stages of 50 m. The time
+    # bins do not enter: a free road (window open now) is the time-free pass.
+    suite, model = car
+    for settings, stages in ((PlanSettings(), 20), (PlanSettings(min_stage=50.0), 4)):
+        plan = plan_single(suite, model, 200.0, 14.0, 14.0, 0.0, settings=settings)
+        approach = plan["distance_m"][plan["distance_m"] >= -1e-9]
+        assert len(approach) == stages + 1, approach
+        np.testing.assert_allclose(-np.diff(approach), 200.0 / stages, rtol=1e-9)
+    with pytest.raises(ConfigError):
+        plan_single(suite, model, 200.0, 14.0, 14.0, 0.0, settings=PlanSettings(min_stage=0.0))
+
+
 def test_plan_settings_are_checked():
     assert parse_plan("replan=1,suite=neuralmoves").replan == 1.0
     assert parse_plan("speed_step=0.25,tube=1.5").tube == 1.5
