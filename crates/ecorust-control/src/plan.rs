@@ -2135,6 +2135,7 @@ mod tests {
                 Some(("speed_step", v)) => s.speed_step = v.parse().unwrap_or(s.speed_step),
                 Some(("tube_mps", v)) => s.tube_mps = v.parse().unwrap_or(s.tube_mps),
                 Some(("coarse_step", v)) => s.coarse_step = v.parse().unwrap_or(s.coarse_step),
+                Some(("time_step_s", v)) => s.time_step_s = v.parse().unwrap_or(s.time_step_s),
                 _ => {}
             }
         }
