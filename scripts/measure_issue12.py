@@ -23,6 +23,9 @@ TTC, mean maximum DRAC and the mean number of severe conflicts (minimum TTC < 1.
 ``human`` (controller − human, paired by intersection and seed, 95 % bootstrap interval over
 intersections: ``conflicts_diff``, ``_low``, ``_high``, likewise ``ttc_min_s``, ``drac_max_mps2``
 and ``ttc_severe``);
+``--paired "A|B;…"`` adds E(A) − E(B) in points for each pair of controller specs, paired by
+intersection and seed, with a 95 % bootstrap over intersections (``OUT/paired.csv``; with
+``--combine`` too);
 every row also has the throughput change
 (Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
 bootstrap interval over intersections) and the upstream waiting time.
@@ -164,6 +167,42 @@ def safety_change(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Gener
     return out
 
 
+def paired_differences(runs: pl.DataFrame, pairs: list[tuple[str, str]], seed: int = 0, draws: int = 4000) -> pl.DataFrame:
+    """E(A) − E(B) in points for each ``(A, B)`` pair of controller specs, per suite and adoption level.
+
+    Both are against the same ``human`` runs: with per-intersection sums over the seeds both ran,
+    the difference is 100·(Σ B − Σ A) / Σ human, and its 95 % interval is a bootstrap over the
+    intersections all three share (``draws`` resamples, one generator seeded ``seed`` per pair).
+    """
+    runs = runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
+    rows = []
+    for suite in runs["suite"].unique().sort().to_list():
+        mine = runs.filter(pl.col("suite") == suite)
+        human = mine.filter(pl.col("controller") == "human")
+        for a, b in pairs:
+            levels = (set(mine.filter(pl.col("controller") == a)["adoption"].to_list())
+                      & set(mine.filter(pl.col("controller") == b)["adoption"].to_list()))
+            for level in sorted(levels):
+                frames = [mine.filter((pl.col("controller") == name) & (pl.col("adoption") == level)) for name in (a, b)]
+                # Only the seeds every one of the three ran, per intersection.
+                common = (frames[0].select("intersection", "seed").join(frames[1].select("intersection", "seed"),
+                                                                         on=["intersection", "seed"])
+                          .join(human.select("intersection", "seed"), on=["intersection", "seed"]))
+                sums = [frame.join(common, on=["intersection", "seed"]).group_by("intersection")
+                        .agg(pl.col("co2_g_per_vehicle").sum()).sort("intersection") for frame in (*frames, human)]
+                keys = sums[0]["intersection"].to_list()
+                if not keys:
+                    continue
+                va, vb, vh = (frame["co2_g_per_vehicle"].to_numpy() for frame in sums)
+                picks = np.random.default_rng(seed).integers(0, len(keys), size=(draws, len(keys)))
+                values = 100.0 * (vb[picks].sum(axis=1) - va[picks].sum(axis=1)) / vh[picks].sum(axis=1)
+                rows.append({"suite": suite, "adoption": level, "a": a, "b": b,
+                             "difference_points": float(100.0 * (vb.sum() - va.sum()) / vh.sum()),
+                             "low": float(np.percentile(values, 2.5)), "high": float(np.percentile(values, 97.5)),
+                             "intersections": len(keys), "runs": int(common.height)})
+    return pl.DataFrame(rows)
+
+
 def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima: pl.DataFrame | None = None) -> pl.DataFrame:
     rng = np.random.default_rng(seed)
     # Streams of their own for the throughput and safety intervals, so E's intervals do not depend on them.
@@ -227,15 +266,26 @@ def main() -> None:
     parser.add_argument("--combine", default=None, metavar="DIR,DIR",
                         help="only summarise the runs.parquet/ceilings.parquet of earlier --out folders into --out "
                              "(a run found in several folders, e.g. the human baseline, is kept once if its copies agree)")
+    parser.add_argument("--paired", default=None, metavar="A|B;C|D",
+                        help="also E(A) − E(B) in points, paired by intersection and seed, with a 95 %% bootstrap "
+                             "over intersections, for each `A|B` pair of controller specs → OUT/paired.csv")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    pairs = []
+    for item in (args.paired or "").split(";"):
+        if item.strip():
+            a, bar, b = item.partition("|")
+            if not bar or not a.strip() or not b.strip():
+                parser.error(f"--paired: `{item}` is not `A|B`")
+            pairs.append((a.strip(), b.strip()))
     if args.combine:
         folders = [Path(item) for item in args.combine.split(",")]
         runs = unique_runs(pl.concat([pl.read_parquet(folder / "runs.parquet") for folder in folders], how="diagonal_relaxed"))
         held = [pl.read_parquet(folder / "ceilings.parquet") for folder in folders if (folder / "ceilings.parquet").exists()]
         ceilings = pl.concat(held) if held else pl.DataFrame()
         optima = [pl.read_parquet(folder / "optimum.parquet") for folder in folders if (folder / "optimum.parquet").exists()]
-        report(runs, ceilings, args.out, runs["suite"][0], pl.concat(optima, how="diagonal_relaxed") if optima else None)
+        report(runs, ceilings, args.out, runs["suite"][0], pl.concat(optima, how="diagonal_relaxed") if optima else None,
+               pairs)
         return
     names = args.suites.split(",")
     suites = [load_suite(name) for name in names]
@@ -261,7 +311,8 @@ def main() -> None:
         print(f"intersection {intersection}: {time.time() - tick:.0f} s (total {time.time() - started:.0f} s)", flush=True)
     runs = pl.concat(all_runs, how="diagonal_relaxed")
     ceilings = pl.concat(all_ceilings) if all_ceilings else pl.DataFrame()
-    report(runs, ceilings, args.out, names[0], pl.concat(all_optima, how="diagonal_relaxed") if all_optima else None)
+    report(runs, ceilings, args.out, names[0], pl.concat(all_optima, how="diagonal_relaxed") if all_optima else None,
+           pairs)
 
 
 def unique_runs(runs: pl.DataFrame) -> pl.DataFrame:
@@ -280,8 +331,9 @@ def unique_runs(runs: pl.DataFrame) -> pl.DataFrame:
     return runs.unique(subset=key, keep="first", maintain_order=True)
 
 
-def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: str, optima: pl.DataFrame | None = None) -> None:
-    """Print and write the summary, the backlog counts, and E without the flagged runs."""
+def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: str, optima: pl.DataFrame | None = None,
+           pairs: list[tuple[str, str]] | None = None) -> None:
+    """Print and write the summary, the backlog counts, E without the flagged runs, and the paired differences."""
     summary = summarise(runs, ceilings, optima=optima)
     summary.write_csv(out / "summary.csv")
     flagged = runs.filter(pl.col("suite") == first_suite)
@@ -300,6 +352,12 @@ def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: s
         print(summary)
         print(f"without the {bad.height} intersection-seeds whose human run is flagged:")
         print(unflagged)
+    if pairs:
+        differences = paired_differences(runs, pairs)
+        differences.write_csv(out / "paired.csv")
+        for row in differences.iter_rows(named=True):
+            print(f"{row['suite']} p={row['adoption']}: {row['a']} − {row['b']}: {row['difference_points']:+.2f} points "
+                  f"[{row['low']:+.2f}, {row['high']:+.2f}] ({row['intersections']} intersections, {row['runs']} runs)")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,53 @@
+"""``scripts/measure_issue12.py --paired``: the paired difference of two controllers' E, against known answers."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+_SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "measure_issue12.py"
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("measure_issue12", _SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _runs(values: dict[str, dict[tuple[str, int], float]]) -> pl.DataFrame:
+    rows = []
+    for controller, cells in values.items():
+        level = "1" if controller == "human" else "0.2"
+        for (intersection, seed), grams in cells.items():
+            rows.append({"suite": "neuralmoves", "controller": controller, "seed": seed, "intersection": intersection,
+                         "scenario_key": f"salt-lake-city/{intersection}/peak/p{level}", "co2_g_per_vehicle": grams})
+    return pl.DataFrame(rows)
+
+
+def test_a_constant_saving_is_the_difference_with_a_zero_width_interval(script):
+    cells = [(str(i), s) for i in range(4) for s in range(2)]
+    runs = _runs({"human": {c: 200.0 for c in cells}, "a": {c: 180.0 for c in cells}, "b": {c: 190.0 for c in cells}})
+    row = script.paired_differences(runs, [("a", "b")]).row(0, named=True)
+    # E(a) = 10 %, E(b) = 5 %: a − b = +5 points at every resample.
+    assert row["difference_points"] == pytest.approx(5.0)
+    assert row["low"] == pytest.approx(5.0) and row["high"] == pytest.approx(5.0)
+    assert (row["adoption"], row["intersections"], row["runs"]) == (0.2, 4, 8)
+
+
+def test_only_the_seeds_both_ran_are_paired_and_the_interval_spans_the_intersections(script):
+    human = {("0", 0): 100.0, ("0", 1): 100.0, ("1", 0): 100.0, ("1", 1): 100.0}
+    # a saves 10 % at intersection 0 and nothing at 1; b saves nothing; b lacks seed 1 of intersection 1.
+    a = {("0", 0): 90.0, ("0", 1): 90.0, ("1", 0): 100.0, ("1", 1): 50.0}
+    b = {("0", 0): 100.0, ("0", 1): 100.0, ("1", 0): 100.0}
+    row = script.paired_differences(_runs({"human": human, "a": a, "b": b}), [("a", "b")]).row(0, named=True)
+    # Paired: intersection 0 (2 seeds) and intersection 1 seed 0 only (a's 50 g at seed 1 is left out):
+    # 100·((200 + 100) − (180 + 100)) / (200 + 100) = 6.67 points; resampling the two intersections
+    # gives 0 (1 twice), 6.67 (one each) or 10 (0 twice).
+    assert row["difference_points"] == pytest.approx(100 * 20 / 300)
+    assert row["runs"] == 3
+    assert row["low"] == pytest.approx(0.0) and row["high"] == pytest.approx(10.0)
