@@ -105,7 +105,18 @@ class PlanSettings:
     """Value of time (g/s) on the departure, for unconstrained approaches and late crossings."""
     stages: float = 20
     speed_step: float = 1.0
+    """Speed grid step (m/s). Finer grids plan cheaper profiles offline and raise throughput, but their
+    CO2 gain in SUMO does not hold on held-out intersections. On the 40 real Salt Lake City
+    intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves, 95 % bootstrap over intersections),
+    paired with the default, 0.5 m/s gives +0.41 points [−0.25, +1.04] and 0.25 m/s +0.51 [−0.23, +1.25].
+    On the tuning half alone they gave +1.05 and +1.50, on the other half −0.24 and −0.50. They cost 2.8×
+    and about 10× the default's CPU (issue-13 note, session 11)."""
     time_step: float = 1.0
+    """Time bin (s) of the timed DP; also the tolerance of a kept plan's window. 0.5 s gains +0.51 points
+    [+0.10, +0.92] over the default on the 40 Salt Lake City intersections (protocol of ``speed_step``):
+    +0.73 on the tuning half, +0.28 [−0.09, +0.66] on the held-out half. It costs 1.12× the default's CPU.
+    Not yet measured with the 5-seed × 1,500-step protocol, so the default stays 1 s (issue-13 note,
+    session 11)."""
     slack: float = 20.0
     allow_stop: float = 1.0
     tau: float = 1.0
@@ -162,13 +173,20 @@ class PlanSettings:
     [1.28, 5.28] / 3.44 % [1.18, 5.72] at 1.9 / 2.7× the default's CPU, against 2.93 % [0.65,
     5.06] for the default and 4.44 % [2.36, 6.54] for the whole 0.25-m/s grid (about 10×): paired
     with the default the gain is not shown (+0.37 [−0.58, 1.35] / +0.50 [−0.40, 1.54] points), so
-    it is off by default (issue-13 note, session 8)."""
+    it is off by default (issue-13 note, session 8). The whole grid's gain on that half does not
+    hold on the other 20 intersections either (see ``speed_step``)."""
     coarse_step: float = 1.0
     """Speed step (m/s) of the coarse pass of the tube."""
     min_stage: float = 3.0
-    """Shortest distance stage (m) of the DP (the kernel lengthens it further so that one speed step
-    is reachable at the top speed: about 8.7 m at 16 m/s on the 1-m/s grid). Fewer, longer stages
-    make the grid's smallest acceleration, about v·Δv/Δs, finer."""
+    """Shortest distance stage (m) of the DP. The kernel lengthens it further, so that one speed step
+    is reachable at the top speed: about 8.7 m at 16 m/s on the 1-m/s grid. Longer stages make the
+    grid's smallest acceleration (about v·Δv/Δs) finer and the planner cheaper. They also stretch the
+    departure to ``10 × min_stage`` and the restart from a stop.
+
+    On the 20 even-numbered Salt Lake City intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves,
+    95 % bootstrap over intersections), 15 / 30 / 50 m change E by +0.17 / +0.53 / −0.13 points
+    against the default, none beyond its interval. They raise throughput by 3–4 % against human, with
+    intervals above 0. 30 m costs 0.69–0.72× the default's CPU (issue-13 note, session 11)."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
