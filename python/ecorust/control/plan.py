@@ -185,8 +185,9 @@ class PlanSettings:
 
     On the 20 even-numbered Salt Lake City intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves,
     95 % bootstrap over intersections), 15 / 30 / 50 m change E by +0.17 / +0.53 / −0.13 points
-    against the default, none beyond its interval. They raise throughput by 3–4 % against human, with
-    intervals above 0. 30 m costs 0.69–0.72× the default's CPU (issue-13 note, session 11)."""
+    against the default, none beyond its interval, and raise throughput by 3–4 % against human. On
+    all 40 intersections, 30 m changes E by −0.01 points [−0.76, +0.72] and throughput by +2.7 %
+    [0.7, 4.6]. It costs 0.69–0.73× the default's CPU (issue-13 note, session 11)."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
