@@ -462,6 +462,9 @@ def main() -> int:
     tempfile.tempdir = tempfile.gettempdir()
     if args.plan:
         specs = [spec.strip() for spec in args.plan_specs.split(";") if spec.strip()] if args.plan_specs else None
+        for spec in specs or []:
+            if spec.partition(":")[0] != "plan":
+                parser.error(f"--plan-specs: `{spec}` is not `plan` or `plan:SETTINGS`")
         return bench_plan(args.steps, args.repeat, args.dataset, args.intersection, specs)
     if args.targets:
         return bench_targets(args.dataset, args.targets.split(","), args.seeds, args.steps, args.workers, args.controllers)
