@@ -78,7 +78,7 @@ def test_a_speed_tube_plans_about_as_the_whole_fine_grid(car, distance, speed, e
 
 
 def test_min_stage_sets_the_approach_stage_length(car):
-    # 200 m to the line: the default's shortest stage on the 1-m/s grid (about 7 m at 14 m/s) gives
+    # 200 m to the line: the default's shortest stage on the 1-m/s grid (7.6 m at 14 m/s) gives
     # the full 20 stages of 10 m; `min_stage=50` gives 200 / 50 = 4 stages of 50 m. The time
     # bins do not enter: a free road (window open now) is the time-free pass.
     suite, model = car
