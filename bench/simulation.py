@@ -337,7 +337,7 @@ def bench_plan(steps: int, repeat: int, dataset: str | None, intersection: str, 
     """Controllers ``plan[:SETTINGS]`` at 100 % vs ``human`` (same scenario and seed): run-speed ratio and µs per plan."""
     import time as _time
 
-    from ecorust.control.plan import PlanController, parse_plan
+    from ecorust.control import get_controller
 
     specs = specs or ["plan"]
 
@@ -357,8 +357,7 @@ def bench_plan(steps: int, repeat: int, dataset: str | None, intersection: str, 
     for _ in range(max(1, repeat)):
         for label in rows:
             planned = label != "human"
-            settings = label.partition(":")[2] or None
-            controller = PlanController(parse_plan(settings)) if planned else "human"
+            controller = get_controller(label) if planned else "human"
             simulation = Simulation(make(1.0 if planned else 0.0), controller, record=True)
             simulation.reset(0)
             acting = 0.0

@@ -103,6 +103,11 @@ def _number(value) -> float | None:  # noqa: ANN001
     return None if value is None else float(value)
 
 
+def with_adoption(runs: pl.DataFrame) -> pl.DataFrame:
+    """``runs`` with ``adoption``, the adoption level read from the scenario key (``…/p0.2``)."""
+    return runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
+
+
 def per_intersection(frame: pl.DataFrame, column: str) -> dict:
     """The values of ``column`` per intersection, in seed order (the bootstrap's unit)."""
     return {key: part.sort("seed")[column].to_numpy() for (key,), part in frame.group_by("intersection")}
@@ -174,7 +179,7 @@ def paired_differences(runs: pl.DataFrame, pairs: list[tuple[str, str]], seed: i
     the difference is 100·(Σ B − Σ A) / Σ human, and its 95 % interval is a bootstrap over the
     intersections all three share (``draws`` resamples, one generator seeded ``seed`` per pair).
     """
-    runs = runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
+    runs = with_adoption(runs)
     rows = []
     for suite in runs["suite"].unique().sort().to_list():
         mine = runs.filter(pl.col("suite") == suite)
@@ -209,7 +214,7 @@ def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima
     traffic_rng = np.random.default_rng(seed + 1)
     safety_rng = np.random.default_rng(seed + 2)
     rows = []
-    runs = runs.with_columns(adoption=pl.col("scenario_key").str.extract(r"/p([0-9.]+)$").cast(pl.Float64))
+    runs = with_adoption(runs)
     for suite in runs["suite"].unique().sort().to_list():
         mine = runs.filter(pl.col("suite") == suite)
         human = mine.filter(pl.col("controller") == "human")
