@@ -901,7 +901,12 @@ fn departure(table: &RateTable, grid: &[f64], s: &PlanSettings) -> Departure {
     let top = grid[n - 1];
     let length =
         (top * top / (2.0 * s.departure_accel)).max(s.min_stage_m * s.departure_stages as f64);
-    let ds = length / s.departure_stages as f64;
+    // No shorter than one grid step at the top speed needs: below about 10.5 m/s on the 1-m/s
+    // grid, `length / stages` is too short to reach the limit's grid speed from the one below,
+    // which made the departure infeasible from every line speed but the limit's: glides had to
+    // cross at the limit, and a vehicle standing at the line planned to stay there (SLC
+    // intersection 19, 20 mph: −71 % throughput).
+    let ds = (length / s.departure_stages as f64).max(min_stage_for(s, top, grid[1] - grid[0]));
     let st = stage(table, grid, ds, s);
     let mut next = vec![INF; n];
     next[n - 1] = 0.0;
@@ -1996,6 +2001,54 @@ mod tests {
                 s.accel_min,
                 "{plan:?}"
             );
+        }
+    }
+
+    #[test]
+    fn the_departure_reaches_the_limit_from_every_line_speed() {
+        // Every speed limit from 5 to 30 m/s on the three grids: from each grid speed the traced
+        // departure ends at the limit, at a finite value. Before the fix the 1-m/s grid failed
+        // below about 10.5 m/s (20 mph = 8.94 m/s: only from the limit itself).
+        let (t, mut failures) = (table(), Vec::new());
+        for step in [1.0, 0.5, 0.25] {
+            let s = PlanSettings {
+                speed_step: step,
+                ..PlanSettings::default()
+            };
+            for k in 0..=100 {
+                let limit = 5.0 + 0.25 * k as f64;
+                let grid = speed_grid(limit, step);
+                let dep = departure(&t, &grid, &s);
+                for a in 0..grid.len() - 1 {
+                    let (nodes, _, _) = dep.trace(a);
+                    if !dep.value[a].is_finite() || nodes.last() != Some(&(grid.len() - 1)) {
+                        failures.push((step, limit, a));
+                    }
+                }
+            }
+        }
+        assert!(
+            failures.is_empty(),
+            "{} failures, first {:?}",
+            failures.len(),
+            &failures[..failures.len().min(5)]
+        );
+    }
+
+    #[test]
+    fn a_vehicle_standing_at_the_line_of_a_20_mph_approach_starts_on_green() {
+        // 0.75 m before the line, standing, green now, limit 8.94 m/s: before the fix the plan
+        // was the single node (0 m, 0 m/s) and its command 0, for ever.
+        let s = PlanSettings::default();
+        for distance in [0.3, 0.75, 1.5, 3.0, 6.0] {
+            let mut i = input(distance, 0.0, 0.0);
+            i.speed_limit_mps = 8.9408;
+            i.arrival_speed_cap_mps = 8.9408;
+            let plan = plan_vehicle(&i, &[table()], &s).unwrap_or_else(|_| unreachable!());
+            let last = plan.speed_mps.last().copied().unwrap_or(0.0);
+            assert!((last - 8.9408).abs() < 1e-9, "{distance} m: {plan:?}");
+            let command = plan.command(distance, 0.0, 0.0, &s);
+            assert!(command > 0.5, "{distance} m: command {command}, {plan:?}");
         }
     }
 

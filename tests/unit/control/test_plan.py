@@ -161,6 +161,58 @@ def test_plan_in_sumo_no_red_light_violation_and_deterministic():
     assert first.trajectories.equals(second.trajectories)
 
 
+def _longest_green_stand(controller_spec, scenario, seed=0):
+    """Longest time (s) a controlled vehicle stood within 3 m of the stop line while its signal
+    showed green, and the vehicles that left the modelled network (read from the observations and
+    SUMO's arrivals, not from the planner)."""
+    from ecorust.control.observation import LANE_LENGTH_SCALE_M
+    from ecorust.sumo.simulation import Simulation
+
+    controller = get_controller(controller_spec)
+    standing: dict[str, float] = {}
+    longest = 0.0
+    with Simulation(scenario, controller, safety=False) as simulation:
+        simulation.reset(seed)
+        while not simulation.done:
+            observation = simulation.observations()
+            values = observation.values
+            now = {}
+            for row, vehicle_id in enumerate(observation.vehicle_ids):
+                at_line = (values[row, _F["loc_approaching"]] > 0.5
+                           and values[row, _F["distance_to_stop"]] * LANE_LENGTH_SCALE_M < 3.0)
+                stands = values[row, _F["speed"]] * values[row, _F["speed_limit"]] * 30.0 < 0.5
+                if at_line and stands and values[row, _F["signal_green"]] > 0.5:
+                    now[vehicle_id] = standing.get(vehicle_id, 0.0) + scenario.step_s
+                    longest = max(longest, now[vehicle_id])
+            standing = now
+            simulation.step(controller.act(values, observation.vehicle_ids) if len(observation) else None)
+        result = simulation.finish(score_emissions=False)
+    return longest, result.metrics["vehicles_arrived"]
+
+
+def test_plan_starts_from_the_line_of_a_20_mph_approach():
+    # On 8.94-m/s (20 mph) approaches the 1-m/s grid's departure was infeasible from every line
+    # speed but the limit's, and a vehicle that SUMO had stopped at the line planned to stay there
+    # for ever (SLC intersection 19: −71 % throughput at 100 % adoption). Independent check: no
+    # controlled vehicle stands at the line on green longer than a start-up, and as many vehicles
+    # leave as with human drivers, within 10 %.
+    from ecorust.sumo import Leg, Scenario
+    from ecorust.sumo.signal import default_plan
+
+    legs = (
+        Leg("A", 1, 1, 250.0, 8.9408, inflow_vph_per_lane=600.0, signal_time_ratio=0.5),
+        Leg("B", 1, 1, 250.0, 8.9408, angle_deg=90.0, inflow_vph_per_lane=400.0, signal_time_ratio=0.4),
+        Leg("C", 1, 1, 250.0, 8.9408, angle_deg=180.0, inflow_vph_per_lane=600.0, signal_time_ratio=0.5),
+    )
+    scenario = Scenario("plan-20mph", legs, default_plan(legs), penetration=1.0, horizon_steps=600)
+    from ecorust.sumo import run
+
+    longest, arrived = _longest_green_stand("plan", scenario)
+    arrived_human = run(scenario, "human", 0, safety=False, score_emissions=False).metrics["vehicles_arrived"]
+    assert longest <= 10.0, longest
+    assert arrived >= 0.9 * arrived_human, (arrived, arrived_human)
+
+
 def test_policy_auto_never_falls_back_to_human(caplog, tmp_path):
     # An empty policy set (no selection.json): every partition is driven by `plan`, one log line each.
     from ecorust.rl import controller as rl_controller
