@@ -16,7 +16,9 @@ Usage::
 
 ``--optimum`` adds the per-vehicle optimum of every human run (:mod:`ecorust.control.optimum`);
 ``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
-``--hour off_peak`` measures the off-peak demand (default peak). ``--safety`` runs SUMO's SSM
+``--hour off_peak`` measures the off-peak demand (default peak). ``--no-yield`` turns off
+:attr:`ecorust.sumo.Scenario.yield_to_lane_changes` (controlled vehicles then ignore the lane changes they
+block, as in runs before 2026-12-24). ``--safety`` runs SUMO's SSM
 device and adds, per controller and adoption level, the mean conflicts per run, mean minimum
 TTC, mean maximum DRAC and the mean number of severe conflicts (minimum TTC < 1.5 s,
 ``ttc_severe``) per run (the ``human`` row holds the baseline's), and each one's change against
@@ -61,13 +63,14 @@ METRICS = ("vehicles_demanded", "vehicles_never_inserted", "backlog_share", "bac
 def measure_intersection(intersection: str, seeds: list[int], horizon: int, adoption: list[float], controllers: list[str],
                          idm: str | None, workers: int, suites, ceiling: bool = True,
                          optimum: bool = False, hour: str = "peak",
-                         safety: bool = False) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+                         safety: bool = False, yield_to_lane_changes: bool = True,
+                         ) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
     base = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=1.0, horizon_steps=horizon,
-                            idm_source=idm)
+                            idm_source=idm, yield_to_lane_changes=yield_to_lane_changes)
     tasks = [(base, "human", seed) for seed in seeds]
     for level in adoption:
         scenario = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=level, horizon_steps=horizon,
-                                    idm_source=idm)
+                                    idm_source=idm, yield_to_lane_changes=yield_to_lane_changes)
         tasks += [(scenario, controller, seed) for controller in controllers for seed in seeds]
     held = held_green_scenarios(base) if ceiling else []
     first_held = len(tasks)
@@ -264,6 +267,9 @@ def main() -> None:
     parser.add_argument("--suites", default=",".join(SUITES))
     parser.add_argument("--no-ceiling", action="store_true", help="skip the held-green runs")
     parser.add_argument("--hour", default="peak", choices=("peak", "off_peak"), help="demand hour (default peak)")
+    parser.add_argument("--no-yield", action="store_true",
+                        help="controlled vehicles do not yield to blocked lane changes (Scenario.yield_to_lane_changes; "
+                             "reproduces runs before 2026-12-24)")
     parser.add_argument("--safety", action="store_true", help="run SUMO's SSM device (conflicts, TTC, DRAC)")
     parser.add_argument("--optimum", action="store_true",
                         help="also the per-vehicle optimum of every human run (ecorust.control.optimum) → optimum.parquet")
@@ -303,6 +309,7 @@ def main() -> None:
             intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",") if x],
             [c for c in args.controllers.split(";" if ";" in args.controllers else ",") if c], args.idm, args.workers, suites,
             ceiling=not args.no_ceiling, optimum=args.optimum, hour=args.hour, safety=args.safety,
+            yield_to_lane_changes=not args.no_yield,
         )
         if optima.height:
             all_optima.append(optima)

@@ -91,6 +91,13 @@ class Scenario:
         IDM parameter source (see :func:`ecorust.sumo.vehicles.load_idm_distribution`).
     context
         Free-form descriptors kept with the results (city, intersection id, hour, ...).
+    yield_to_lane_changes
+        Where a vehicle's strategic lane change (one its route needs) is blocked by controlled
+        vehicles on the target lane (SUMO's blocking followers), those followers are released to
+        SUMO for the step, so that its cooperative lane changing (slow down, leave a gap) applies
+        to them as to a human driver; a set speed would ignore it. Off reproduces runs before
+        2026-12-24, in which a queue of controlled vehicles could lock a vehicle out of its turn
+        lane for the rest of the run (issue-13 note, session 12).
     """
 
     key: str
@@ -107,6 +114,7 @@ class Scenario:
     vehicle_mix: Path | None = None
     idm_source: str | None = None
     context: Mapping[str, Any] = field(default_factory=dict)
+    yield_to_lane_changes: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.penetration <= 1.0:

@@ -63,6 +63,8 @@ _VAR_ACCELERATION = 0x72
 _VAR_SLOPE = 0x36
 _CMD_GET_VEHICLE_VARIABLE = 0xA4
 _LCA_LEFT, _LCA_RIGHT = 2, 4
+#: LC2013 state bits: a wish the route needs; blocked by the follower on the left / right lane.
+_LCA_STRATEGIC, _LCA_BLOCKED_BY_LEFT_FOLLOWER, _LCA_BLOCKED_BY_RIGHT_FOLLOWER = 8, 1 << 10, 1 << 12
 #: Speed mode of controlled vehicles: safe speed, right of way and red lights stay on; the
 #: vehicle type's own accel/decel limits are off so the controller's comfort bounds apply.
 _CONTROLLED_SPEED_MODE = 0b11001
@@ -529,6 +531,8 @@ class Simulation:
         signal bits find the candidates without a call per vehicle; only a blinker toward the
         vehicle's own turn is ambiguous (it may be the turn signal near the junction) and is
         resolved with ``getLaneChangeState``. A vehicle with no finite acceleration is released.
+        With :attr:`Scenario.yield_to_lane_changes` (default), so are the controlled vehicles that
+        block a released vehicle's strategic lane change from the target lane, for this step.
         """
         if self._last is None:
             raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
@@ -543,6 +547,12 @@ class Simulation:
             else:
                 commanded.append(vehicle_id)
                 targets.append(target)
+        if released and self.scenario.yield_to_lane_changes:
+            yielding = self._blocking_followers(released, set(commanded))
+            if yielding:
+                keep = [k for k, vehicle_id in enumerate(commanded) if vehicle_id not in yielding]
+                released.extend(yielding)
+                commanded, targets = [commanded[k] for k in keep], [targets[k] for k in keep]
         speed_set = self._speed_set
         if speed_set:
             # A vehicle that left the modeled approaches (or stopped being observed) returns to
@@ -565,6 +575,20 @@ class Simulation:
             speed_set.update(new)
         for _ in map(self._set_speed, commanded, targets):
             pass
+
+    def _blocking_followers(self, changers: list[str], controlled: set[str]) -> list[str]:
+        """The ``controlled`` vehicles that block a strategic lane change of one of ``changers``
+        from its target lane (SUMO's blocking followers there), in order, once each."""
+        vehicle = self._sumo.vehicle
+        found: list[str] = []
+        sides = ((1, _LCA_LEFT, _LCA_BLOCKED_BY_LEFT_FOLLOWER, vehicle.getLeftFollowers),
+                 (-1, _LCA_RIGHT, _LCA_BLOCKED_BY_RIGHT_FOLLOWER, vehicle.getRightFollowers))
+        for vehicle_id in changers:
+            for direction, wish, blocked, followers in sides:
+                state = vehicle.getLaneChangeState(vehicle_id, direction)[0]
+                if state & wish and state & _LCA_STRATEGIC and state & blocked:
+                    found.extend(f for f, _ in followers(vehicle_id, True) if f in controlled and f not in found)
+        return found
 
     def _release(self, vehicle_ids: set[str]) -> None:
         """Hand vehicles back to SUMO's car-following model (those still in the simulation)."""

@@ -207,6 +207,12 @@ class ReferenceSimulation(Simulation):
             state = vehicle.getLaneChangeState(vehicle_id, direction)[0]
             wants[position] = bool(state & (_LCA_LEFT if direction == 1 else _LCA_RIGHT))
         release = ~finite | wants
+        if self.scenario.yield_to_lane_changes and release.any():
+            # The controlled vehicles blocking a released vehicle's strategic lane change yield.
+            yielding = set(self._blocking_followers([ids[k] for k in np.flatnonzero(release)],
+                                                    {ids[k] for k in np.flatnonzero(~release)}))
+            if yielding:
+                release = release | np.array([vehicle_id in yielding for vehicle_id in ids], dtype=bool)
         speed_set = self._speed_set
         if speed_set:
             # A vehicle that left the modeled approaches (or stopped being observed) returns to
