@@ -187,7 +187,9 @@ class PlanSettings:
     95 % bootstrap over intersections), 15 / 30 / 50 m change E by +0.17 / +0.53 / −0.13 points
     against the default, none beyond its interval, and raise throughput by 3–4 % against human. On
     all 40 intersections, 30 m changes E by −0.01 points [−0.76, +0.72] and throughput by +2.7 %
-    [0.7, 4.6]. It costs 0.69–0.73× the default's CPU (issue-13 note, session 11)."""
+    [0.7, 4.6]. It costs 0.69–0.73× the default's CPU (issue-13 note, session 11). Those runs predate
+    the fix of the default's departure on 20-mph approaches (session 12), which 30-m stages did not
+    have: at intersections 1, 19 and 36 the default lost about 20 % of the throughput, and 30 m none."""
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""

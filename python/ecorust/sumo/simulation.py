@@ -532,7 +532,8 @@ class Simulation:
         vehicle's own turn is ambiguous (it may be the turn signal near the junction) and is
         resolved with ``getLaneChangeState``. A vehicle with no finite acceleration is released.
         With :attr:`Scenario.yield_to_lane_changes` (default), so are the controlled vehicles that
-        block a released vehicle's strategic lane change from the target lane, for this step.
+        block the strategic lane change of a vehicle released for its wish, from the target lane,
+        for this step.
         """
         if self._last is None:
             raise SimulationError("step(actions) needs observations() first in this step", scenario_key=self.scenario.key)
@@ -548,7 +549,10 @@ class Simulation:
                 commanded.append(vehicle_id)
                 targets.append(target)
         if released and self.scenario.yield_to_lane_changes:
-            yielding = self._blocking_followers(released, set(commanded))
+            # The vehicles released for a lane-change wish (those with an acceleration).
+            acting = {ids[k] for k in np.flatnonzero(np.isfinite(values))}
+            changers = [vehicle_id for vehicle_id in released if vehicle_id in acting]
+            yielding = self._blocking_followers(changers, set(commanded)) if changers else []
             if yielding:
                 keep = [k for k, vehicle_id in enumerate(commanded) if vehicle_id not in yielding]
                 released.extend(yielding)

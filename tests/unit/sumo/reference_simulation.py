@@ -209,7 +209,7 @@ class ReferenceSimulation(Simulation):
         release = ~finite | wants
         if self.scenario.yield_to_lane_changes and release.any():
             # The controlled vehicles blocking a released vehicle's strategic lane change yield.
-            yielding = set(self._blocking_followers([ids[k] for k in np.flatnonzero(release)],
+            yielding = set(self._blocking_followers([ids[k] for k in np.flatnonzero(release & finite)],
                                                     {ids[k] for k in np.flatnonzero(~release)}))
             if yielding:
                 release = release | np.array([vehicle_id in yielding for vehicle_id in ids], dtype=bool)
