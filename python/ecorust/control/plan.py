@@ -50,7 +50,11 @@ standing start costs the lane capacity (a queue that arrives moving clears more 
 green), which the vehicle's own CO2 does not see. Measured on the 40 real Salt Lake City
 intersections (5 seeds × 1,500 steps, peak, neuralmoves, 95 % bootstrap over intersections), the
 two together move ``plan`` at 100 % adoption from −0.0 % [−1.5, 1.4] to 2.95 % [0.64, 5.44] and
-at 20 % from 1.0 % [0.4, 1.7] to 1.34 % [0.50, 2.26] (issue-13 note, session 6).
+at 20 % from 1.0 % [0.4, 1.7] to 1.34 % [0.50, 2.26] (issue-13 note, session 6). With the
+departure fixed on 20-mph approaches and controlled vehicles yielding to the lane changes they
+block (:attr:`ecorust.sumo.Scenario.yield_to_lane_changes`), the same protocol gives 4.47 %
+[2.53, 6.47] at 100 % (throughput +2.2 % [0.6, 4.3] against human), 1.30 % [0.42, 2.23] at 20 %
+and 0.80 % [0.33, 1.42] at 10 % (issue-13 note, session 12).
 
 Controller spec: ``plan`` or ``plan:suite=NAME,temperature=20,humidity=50,replan=2,...`` (any
 field of :class:`PlanSettings`). The suite must be the one the run is scored with (the CLI and
