@@ -196,7 +196,7 @@ def test_plan_starts_from_the_line_of_a_20_mph_approach():
     # for ever (SLC intersection 19: −71 % throughput at 100 % adoption). Independent check: no
     # controlled vehicle stands at the line on green longer than a start-up, and as many vehicles
     # leave as with human drivers, within 10 %.
-    from ecorust.sumo import Leg, Scenario
+    from ecorust.sumo import Leg, Scenario, run
     from ecorust.sumo.signal import default_plan
 
     legs = (
@@ -205,8 +205,6 @@ def test_plan_starts_from_the_line_of_a_20_mph_approach():
         Leg("C", 1, 1, 250.0, 8.9408, angle_deg=180.0, inflow_vph_per_lane=600.0, signal_time_ratio=0.5),
     )
     scenario = Scenario("plan-20mph", legs, default_plan(legs), penetration=1.0, horizon_steps=600)
-    from ecorust.sumo import run
-
     longest, arrived = _longest_green_stand("plan", scenario)
     arrived_human = run(scenario, "human", 0, safety=False, score_emissions=False).metrics["vehicles_arrived"]
     assert longest <= 10.0, longest
