@@ -195,6 +195,30 @@ class PlanSettings:
     the fix of the default's departure on 20-mph approaches (session 12), which 30-m stages did not
     have: at intersections 1, 19 and 36 the default lost about 20 % of the throughput, and 30 m none."""
 
+    creep_gap: float = 0.0
+    """Free space (m, beyond ``spacing_m``) that must open ahead of a controlled vehicle holding in a
+    creeping queue before it moves up (0: off, the default). A controlled vehicle slower than
+    ``creep_mps`` that has closed up to within ``creep_close`` m of free space behind a vehicle
+    slower than ``creep_mps`` that is not starting off (accelerating by less than ``creep_start``
+    m/s² over the last step) comes to rest and holds, until the free space ahead reaches
+    ``creep_gap`` or the vehicle ahead reaches ``creep_mps`` or starts off; then it follows its plan
+    again and closes up in one move. No vehicle holds within ``creep_entry`` m of the start of its
+    lane. Under neuralmoves creeping at 1 m/s costs about twice idling (1.56 against 0.79 g/s for a
+    2015 gasoline car), so covering a gap in one move after standing should cost less.
+
+    Measured on the 40 Salt Lake City intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves,
+    paired with ``plan``, 95 % bootstrap over intersections), ``creep_gap=20`` gives +0.19 points
+    [−0.10, +0.55] (throughput against human +1.6 % against ``plan``'s +2.2 %), so it is off by
+    default. Without the entry guard (``creep_entry=0``) it gives +1.30 [+0.76, +1.91], but throughput
+    falls to +0.1 % and the mean upstream wait rises from 30.4 to 33.6 s (human 28.3 s): a gap held
+    near the lane start keeps vehicles from entering the approach. Fewer vehicles then share the
+    approach, which lowers the CO2 per vehicle that completes it. The vehicles kept out wait
+    upstream, and E does not count that wait (issue-13 note, session 13)."""
+    creep_close: float = 3.0
+    creep_mps: float = 3.0
+    creep_start: float = 0.5
+    creep_entry: float = 60.0
+
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
         return {
@@ -310,6 +334,10 @@ class PlanController(Controller):
         max_speed = max([float(v) for v in vehicles["speed_limit_mps"].to_list()] + [leg.speed_limit_mps for leg in simulation.scenario.legs] + [1.0])
         tables = rate_tables(suite, unique, [(self.settings.temperature, self.settings.humidity)], max_speed * 1.2)
         self._planner = Planner(tables, SPEED_STEP, ACCEL_MIN, ACCEL_STEP, self.settings.kernel(), QUEUE, float(self.settings.replan))
+        self._previous: dict[int, tuple[float, float]] = {}
+        self._holding: set[int] = set()
+        self._min_gap = (vehicles["min_gap_m"].to_numpy().astype(np.float64) if "min_gap_m" in vehicles.columns
+                         else np.full(vehicles.height, 2.5))
         self._table_of_row = np.asarray(self._table_of_row, dtype=np.int64).reshape(-1)
 
     @property
@@ -344,8 +372,50 @@ class PlanController(Controller):
             keys, rows, np.ascontiguousarray(speed), np.ascontiguousarray(limit),
             np.ascontiguousarray(table, dtype=np.int64), _windows(o),
         )
+        if self.settings.creep_gap > 0:
+            accel = self._no_creep(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
         return accel
 
+    def _no_creep(self, state: Any, rows_all: np.ndarray, rows: np.ndarray, speed: np.ndarray,
+                  accel: np.ndarray) -> np.ndarray:
+        """Accelerations with :attr:`PlanSettings.creep_gap`'s hold applied (see there)."""
+        s = self.settings
+        now = float(self._simulation.time_s)
+        lane = state.lane_key[rows_all]
+        distance = state.distance_to_stop_m[rows_all]
+        v = state.speed_mps[rows_all]
+        length = state.length_m[rows_all]
+        entry = state.position_m[rows_all] < s.creep_entry
+        key = state.index[rows_all].tolist()
+        # Acceleration of every approach vehicle over the last step (0 when first seen).
+        previous = self._previous
+        a = np.zeros(len(rows_all))
+        for k, (vehicle, speed_now) in enumerate(zip(key, v.tolist())):
+            seen = previous.get(vehicle)
+            if seen is not None and now > seen[0]:
+                a[k] = (speed_now - seen[1]) / (now - seen[0])
+        self._previous = {vehicle: (now, speed_now) for vehicle, speed_now in zip(key, v.tolist())}
+        # The vehicle directly ahead in the same lane (−1: none on the approach).
+        order = np.lexsort((distance, lane))
+        leader = np.full(len(rows_all), -1, dtype=np.int64)
+        same = lane[order][1:] == lane[order][:-1]
+        leader[order[1:][same]] = order[:-1][same]
+        step = float(self._simulation.scenario.step_s)
+        out = accel.copy()
+        holding = set()
+        for j in np.flatnonzero(rows >= 0):
+            r = int(rows[j])
+            ahead = int(leader[r])
+            if ahead < 0 or v[ahead] >= s.creep_mps or a[ahead] >= s.creep_start or entry[r]:
+                continue
+            # Beyond the gap it keeps at a standstill (its vType's minGap).
+            free = distance[r] - distance[ahead] - length[ahead] - self._min_gap[key[r]]
+            held = key[r] in self._holding
+            if (held and free < s.creep_gap) or (not held and speed[j] < s.creep_mps and free < s.creep_close):
+                holding.add(key[r])
+                out[j] = min(out[j], max(s.accel_min, -speed[j] / step))
+        self._holding = holding
+        return out
 
 def plan_single(
     suite: Any,

@@ -211,6 +211,99 @@ def test_plan_starts_from_the_line_of_a_20_mph_approach():
     assert arrived >= 0.9 * arrived_human, (arrived, arrived_human)
 
 
+def test_creep_hold_rule_on_known_cases():
+    # One lane, stop line at 0 m; every vehicle is controlled and its plan asks for +1 m/s².
+    # Rows: 0 the head (no vehicle ahead), 1 creeping at 1 m/s 1.5 m of free space behind it
+    # (holds: comes to rest in one step), 2 at 1 m/s 1.5 m behind row 1 but within 60 m of the
+    # lane start (never holds there), 3 far behind row 2 (free space > creep_close: follows its
+    # plan). A second call after row 0 starts off at 2 m/s² releases row 1.
+    from types import SimpleNamespace
+
+    from ecorust.control.observation import StepArrays
+
+    controller = PlanController(parse_plan("creep_gap=20,creep_start=0.5,creep_mps=3,creep_entry=60"))
+    controller._simulation = SimpleNamespace(time_s=10.0, scenario=SimpleNamespace(step_s=0.5))
+    controller._previous, controller._holding, controller._min_gap = {}, set(), np.full(4, 2.5)
+    distance = np.array([5.0, 14.0, 23.0, 80.0])
+
+    def state(head_speed):
+        n = len(distance)
+        return StepArrays(
+            vehicle_ids=[f"v{k}" for k in range(n)], index=np.arange(n), speed_mps=np.array([head_speed, 1.0, 1.0, 1.0]),
+            position_m=np.array([300.0, 291.0, 40.0, 225.0]) - 0.0, length_m=np.full(n, 5.0), lane_key=np.zeros(n, np.int64),
+            lane_index=np.zeros(n, np.int64), lane_count=np.ones(n, np.int64), role=np.zeros(n, np.int64),
+            distance_to_stop_m=distance, signals=np.zeros(n, np.int64), speed_limit_mps=np.full(n, 13.9),
+        )
+
+    rows = np.arange(4)
+    speed = np.array([0.2, 1.0, 1.0, 1.0])
+    plan_accel = np.ones(4)
+    first = controller._no_creep(state(0.2), rows, rows, speed, plan_accel)
+    assert first.tolist() == [1.0, -2.0, 1.0, 1.0]
+    controller._simulation.time_s = 10.5
+    second = controller._no_creep(state(1.2), rows, rows, speed, plan_accel)
+    assert second.tolist() == [1.0, 1.0, 1.0, 1.0]
+
+
+def _creeping(controller_spec, scenario, seed=0):
+    """Seconds controlled vehicles spent creeping (0.5–3 m/s) close behind a slow vehicle that is
+    not starting off, more than 60 m from the start of their lane, read from SUMO's state (not from
+    the planner), and the vehicles that left the network."""
+    from ecorust.sumo.simulation import Simulation
+
+    controller = get_controller(controller_spec)
+    creeping = 0.0
+    previous: dict[int, float] = {}
+    with Simulation(scenario, controller, safety=False) as simulation:
+        simulation.reset(seed)
+        while not simulation.done:
+            observation = simulation.observations()
+            state = simulation.step_arrays()
+            on = np.flatnonzero(state.role == 0)
+            speed = {int(state.index[k]): float(state.speed_mps[k]) for k in on}
+            controlled = set(observation.vehicle_ids)
+            for k in on:
+                if (state.vehicle_ids[k] not in controlled or not 0.5 <= state.speed_mps[k] < 3.0
+                        or state.position_m[k] < 60.0):
+                    continue
+                ahead = on[(state.lane_key[on] == state.lane_key[k]) & (state.distance_to_stop_m[on] < state.distance_to_stop_m[k])]
+                if len(ahead) == 0:
+                    continue
+                leader = ahead[np.argmax(state.distance_to_stop_m[ahead])]
+                slow = state.speed_mps[leader] < 3.0
+                starting = state.speed_mps[leader] - previous.get(int(state.index[leader]), np.inf) >= 0.5 * scenario.step_s
+                close = state.distance_to_stop_m[k] - state.distance_to_stop_m[leader] < 7.5 + 10.0
+                if slow and close and not starting:
+                    creeping += scenario.step_s
+            previous = speed
+            simulation.step(controller.act(observation.values, observation.vehicle_ids) if len(observation) else None)
+        result = simulation.finish(score_emissions=False)
+    return creeping, result.metrics["vehicles_arrived"]
+
+
+def test_plan_stands_instead_of_creeping_behind_a_slow_queue():
+    # An oversaturated single-lane approach: the queue behind the line creeps. With `creep_gap`, a
+    # controlled vehicle close behind a slow vehicle that is not starting off stands instead of
+    # creeping (under neuralmoves creeping at 1 m/s costs about twice idling), except near the
+    # start of its lane. Independent check, from SUMO's state: the seconds spent creeping in that
+    # situation away from the lane start fall by at least half, and as many vehicles leave,
+    # within 5 %.
+    from ecorust.sumo import Leg, Scenario
+    from ecorust.sumo.signal import default_plan
+
+    legs = (
+        Leg("A", 1, 1, 300.0, 13.9, inflow_vph_per_lane=900.0, signal_time_ratio=0.35),
+        Leg("B", 1, 1, 300.0, 13.9, angle_deg=90.0, inflow_vph_per_lane=400.0, signal_time_ratio=0.35),
+        Leg("C", 1, 1, 300.0, 13.9, angle_deg=180.0, inflow_vph_per_lane=900.0, signal_time_ratio=0.35),
+    )
+    scenario = Scenario("plan-creep", legs, default_plan(legs), penetration=1.0, horizon_steps=600)
+    creep_without, arrived_without = _creeping("plan", scenario)
+    creep_with, arrived_with = _creeping("plan:creep_gap=20", scenario)
+    assert creep_without > 60.0, creep_without
+    assert creep_with <= 0.5 * creep_without, (creep_with, creep_without)
+    assert arrived_with >= 0.95 * arrived_without, (arrived_with, arrived_without)
+
+
 def test_policy_auto_never_falls_back_to_human(caplog, tmp_path):
     # An empty policy set (no selection.json): every partition is driven by `plan`, one log line each.
     from ecorust.rl import controller as rl_controller
