@@ -214,6 +214,16 @@ class PlanSettings:
     near the lane start keeps vehicles from entering the approach. Fewer vehicles then share the
     approach, which lowers the CO2 per vehicle that completes it. The vehicles kept out wait
     upstream, and E does not count that wait (issue-13 note, session 13)."""
+    entry_free: float = 0.0
+    """Distance (m) from the start of its lane within which a controlled vehicle does not slow for its
+    plan (0: off, the default): there it is commanded at least the acceleration toward the speed
+    limit (SUMO's safe speed still applies), so that a glide does not keep the next vehicles from
+    entering. On the 40 Salt Lake City intersections (2 seeds, 600 steps, peak, 100 %, neuralmoves,
+    95 % bootstrap over intersections) ``entry_free=50`` removes most of ``plan``'s extra upstream
+    wait (+0.4 s per vehicle against human, ``plan`` +2.1 s) but costs 1.64 points of E [−2.26,
+    −1.09] paired with ``plan``, and more than the wait is worth (E net of the upstream wait priced at
+    idle 0.99 % against ``plan``'s 1.91 %): the glides that begin at the lane start carry much of the
+    gain (issue-13 note, session 13)."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -372,6 +382,12 @@ class PlanController(Controller):
             keys, rows, np.ascontiguousarray(speed), np.ascontiguousarray(limit),
             np.ascontiguousarray(table, dtype=np.int64), _windows(o),
         )
+        if self.settings.entry_free > 0:
+            at_entry = (where >= 0) & (rows >= 0)
+            position = np.where(at_entry, state.position_m[np.maximum(where, 0)], np.inf)
+            free = (limit - speed) / self.settings.tau
+            accel = np.where(position < self.settings.entry_free,
+                             np.maximum(accel, np.clip(free, self.settings.accel_min, self.settings.accel_max)), accel)
         if self.settings.creep_gap > 0:
             accel = self._no_creep(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
         return accel

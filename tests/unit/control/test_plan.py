@@ -379,6 +379,11 @@ def test_plan_with_a_speed_tube_in_sumo_is_safe_deterministic_and_acts():
     _option_is_safe_deterministic_and_acts("plan:speed_step=0.5,tube=1", "plan:speed_step=0.5", _scenario(), 100)
 
 
+def test_plan_with_a_free_entry_in_sumo_is_safe_deterministic_and_acts():
+    # No slowing for the plan within 100 m of the lane start (the 250-m approaches of `_scenario`).
+    _option_is_safe_deterministic_and_acts("plan:entry_free=100", "plan", _scenario(), 100)
+
+
 def test_glosa_settings_reach_sumo_and_bad_ones_are_refused():
     from ecorust.control import GlosaController
 
