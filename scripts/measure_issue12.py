@@ -30,7 +30,8 @@ intersection and seed, with a 95 % bootstrap over intersections (``OUT/paired.cs
 ``--combine`` too);
 every row also has the throughput change
 (Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
-bootstrap interval over intersections) and the upstream waiting time.
+bootstrap interval over intersections), the upstream waiting time, and E net of the change in upstream
+waiting priced at idle (``e_net_pct``, ``e_net_low``, ``e_net_high``; :func:`net_of_wait`).
 """
 
 from __future__ import annotations
@@ -83,6 +84,7 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
         for result in results[:first_held]
     ])
     runs = runs.join(metrics, on=["scenario_key", "controller", "seed"], how="left")
+    runs = runs.join(idle_rates(results[:first_held], suites), on=["suite", "scenario_key", "controller", "seed"], how="left")
     optima = []
     if optimum:
         for result in results[: len(seeds)]:
@@ -100,6 +102,51 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
         table = ceiling_table(results[position], [(group, result) for (group, _), result in zip(held, chunk)], suites)
         ceilings.append(table.with_columns(pl.lit(int(seed)).alias("seed"), pl.lit(intersection).alias("intersection")))
     return runs, (pl.concat(ceilings) if ceilings else pl.DataFrame()), optima_frame
+
+
+def idle_rates(results, suites) -> pl.DataFrame:  # noqa: ANN001
+    """Per run and suite, ``idle_g_per_s``: the mean idle CO2 rate (g/s) of the run's demand (its vehicles'
+    class, fuel and model year) under the suite, averaged over the scoring conditions; the price of a
+    second of upstream waiting in E net of the upstream wait (:func:`net_of_wait`)."""
+    from ecorust.emissions import DEFAULT_CONDITIONS
+
+    rows = []
+    for result in results:
+        if result.failed or not result.vehicles.height:
+            continue
+        vehicles = result.vehicles
+        for suite in suites:
+            models = np.asarray(suite.model_index(vehicles["vehicle_class"], vehicles["fuel"], vehicles["model_year"]))
+            zero = np.zeros(len(models))
+            rates = [np.mean(suite.rate_g_per_s(zero, zero, zero, models, float(t), float(h)))
+                     for t, h in DEFAULT_CONDITIONS.select("temperature_c", "humidity_pct").iter_rows()]
+            rows.append({"suite": suite.name, "scenario_key": result.scenario_key, "controller": result.controller,
+                         "seed": int(result.seed), "idle_g_per_s": float(np.mean(rates))})
+    return pl.DataFrame(rows, schema={"suite": pl.String, "scenario_key": pl.String, "controller": pl.String,
+                                      "seed": pl.Int64, "idle_g_per_s": pl.Float64})
+
+
+def net_of_wait(group: pl.DataFrame, human: pl.DataFrame, rng: np.random.Generator) -> dict[str, float]:
+    """E net of the upstream wait: each run's CO2 per vehicle charged the idle CO2 of the change in its mean
+    upstream wait against the human run of the same intersection and seed,
+    ``100·(1 − Σ (g + I·(W − W_human)) / Σ g_human)`` over intersection × seed (I: the human run's
+    ``idle_g_per_s``), with a 95 % bootstrap over intersections: ``e_net_pct``, ``e_net_low``, ``e_net_high``.
+    E counts only the vehicles that complete the approach, so a controller that keeps vehicles from
+    entering it (an insertion backlog, a halt on the ghost's feeder) gains E for nothing; the study's
+    assessment has the constraint "no extra waiting upstream" for this reason. Nothing when a run lacks the
+    wait or the rate (runs measured before 2026-12-24)."""
+    needed = ("upstream_wait_s", "idle_g_per_s")
+    if any(column not in frame.columns for frame in (group, human) for column in needed):
+        return {}
+    joined = group.select("intersection", "seed", "co2_g_per_vehicle", "upstream_wait_s").join(
+        human.select("intersection", "seed", pl.col("upstream_wait_s").alias("human_wait"),
+                     pl.col("idle_g_per_s").alias("idle"), pl.col("co2_g_per_vehicle").alias("human_g")),
+        on=["intersection", "seed"])
+    if not joined.height or any(joined[column].null_count() for column in ("upstream_wait_s", "human_wait", "idle")):
+        return {}
+    joined = joined.with_columns(net=pl.col("co2_g_per_vehicle") + pl.col("idle") * (pl.col("upstream_wait_s") - pl.col("human_wait")))
+    point, low, high = bootstrap_ratio(per_intersection(joined, "net"), per_intersection(joined, "human_g"), rng)
+    return {"e_net_pct": point, "e_net_low": low, "e_net_high": high}
 
 
 def _number(value) -> float | None:  # noqa: ANN001
@@ -216,6 +263,7 @@ def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima
     # Streams of their own for the throughput and safety intervals, so E's intervals do not depend on them.
     traffic_rng = np.random.default_rng(seed + 1)
     safety_rng = np.random.default_rng(seed + 2)
+    net_rng = np.random.default_rng(seed + 3)
     rows = []
     runs = with_adoption(runs)
     for suite in runs["suite"].unique().sort().to_list():
@@ -230,7 +278,8 @@ def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima
             point, low, high = bootstrap_ratio(values, human_values, rng)
             rows.append({"suite": suite, "controller": controller, "adoption": adoption, "e_pct": point, "low": low, "high": high,
                          "intersections": len(values), "runs": group.height, "g_per_vehicle": float(group["co2_g_per_vehicle"].mean()),
-                         **traffic(group, human, traffic_rng), **safety_change(group, human, safety_rng)})
+                         **traffic(group, human, traffic_rng), **safety_change(group, human, safety_rng),
+                         **net_of_wait(group, human, net_rng)})
         if ceilings.height:
             ceiling = ceilings.filter(pl.col("suite") == suite)
             free = per_intersection(ceiling, "free_g_per_vehicle")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pytest
 
@@ -51,3 +52,22 @@ def test_only_the_seeds_both_ran_are_paired_and_the_interval_spans_the_intersect
     assert row["difference_points"] == pytest.approx(100 * 20 / 300)
     assert row["runs"] == 3
     assert row["low"] == pytest.approx(0.0) and row["high"] == pytest.approx(10.0)
+
+
+def test_e_net_of_the_upstream_wait_charges_the_extra_wait_at_idle(script):
+    # Human 200 g/veh and 30 s upstream; the controller 180 g/veh (E = 10 %) but 40 s upstream, at
+    # 1 g/s idle: 1 − (180 + 10) / 200 = 5 %, at every resample. With the human's wait it is E itself.
+    cells = [(str(i), s) for i in range(4) for s in range(2)]
+    runs = _runs({"human": {c: 200.0 for c in cells}, "a": {c: 180.0 for c in cells}}).with_columns(
+        upstream_wait_s=pl.when(pl.col("controller") == "human").then(30.0).otherwise(40.0), idle_g_per_s=pl.lit(1.0))
+    human, group = (runs.filter(pl.col("controller") == name) for name in ("human", "a"))
+    rng = np.random.default_rng(0)
+    net = script.net_of_wait(group, human, rng)
+    assert net["e_net_pct"] == pytest.approx(5.0) and net["e_net_low"] == pytest.approx(5.0)
+    assert net["e_net_high"] == pytest.approx(5.0)
+    same = script.net_of_wait(group.with_columns(upstream_wait_s=pl.lit(30.0)), human, rng)
+    assert same["e_net_pct"] == pytest.approx(10.0)
+    # Runs measured before the rate was recorded: nothing, not a wrong number.
+    assert script.net_of_wait(group.drop("idle_g_per_s"), human.drop("idle_g_per_s"), rng) == {}
+    row = script.summarise(runs, pl.DataFrame()).filter(pl.col("controller") == "a").row(0, named=True)
+    assert row["e_pct"] == pytest.approx(10.0) and row["e_net_pct"] == pytest.approx(5.0)
