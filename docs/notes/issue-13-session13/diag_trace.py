@@ -39,6 +39,6 @@ c.reset = wrap_reset
 sc = dataset_scenario("salt-lake-city", inter, hour="peak", penetration=pen, horizon_steps=steps)
 r = run(sc, c, 0, safety=False, score_emissions=False)
 d = pl.DataFrame(rec)
-d.write_parquet(f"/work/diag/trace_{inter}_{spec.replace(':','_')}.parquet")
+d.write_parquet(f"trace_{inter}_{spec.replace(':', '_')}.parquet")
 cr = d.filter((pl.col("v") >= 0.5) & (pl.col("v") < 3)).group_by("key").agg(n=pl.len(), glide=(pl.col("kind") == 1).sum()).sort("n", descending=True)
 print(cr.head(10))

@@ -110,16 +110,21 @@ def test_plan_kernel_rejects_bad_tables():
         plan_one(np.ones((3, 3)), 0.5, -3.0, 0.25, 100.0, 10.0, 14.0, 0.0, np.inf, 14.0, 0.0, 0.0, {"nope": 1.0})
 
 
-def _scenario(penetration=1.0, steps=240):
+def _three_legs(key, length_m, limit_mps, inflow, cross_inflow, ratio, cross_ratio, penetration=1.0, steps=240):
+    """A T of single-lane legs: A and C opposite (``inflow`` veh/h, green share ``ratio``), B across."""
     from ecorust.sumo import Leg, Scenario
     from ecorust.sumo.signal import default_plan
 
     legs = (
-        Leg("A", 1, 1, 250.0, 13.9, inflow_vph_per_lane=500.0, signal_time_ratio=0.4),
-        Leg("B", 1, 1, 250.0, 13.9, angle_deg=90.0, inflow_vph_per_lane=300.0, signal_time_ratio=0.4),
-        Leg("C", 1, 1, 250.0, 13.9, angle_deg=180.0, inflow_vph_per_lane=500.0, signal_time_ratio=0.4),
+        Leg("A", 1, 1, length_m, limit_mps, inflow_vph_per_lane=inflow, signal_time_ratio=ratio),
+        Leg("B", 1, 1, length_m, limit_mps, angle_deg=90.0, inflow_vph_per_lane=cross_inflow, signal_time_ratio=cross_ratio),
+        Leg("C", 1, 1, length_m, limit_mps, angle_deg=180.0, inflow_vph_per_lane=inflow, signal_time_ratio=ratio),
     )
-    return Scenario("plan-test", legs, default_plan(legs), penetration=penetration, horizon_steps=steps)
+    return Scenario(key, legs, default_plan(legs), penetration=penetration, horizon_steps=steps)
+
+
+def _scenario(penetration=1.0, steps=240):
+    return _three_legs("plan-test", 250.0, 13.9, 500.0, 300.0, 0.4, 0.4, penetration, steps)
 
 
 def _drive(controller_spec, scenario, seed=0):
@@ -196,15 +201,9 @@ def test_plan_starts_from_the_line_of_a_20_mph_approach():
     # for ever (SLC intersection 19: −71 % throughput at 100 % adoption). Independent check: no
     # controlled vehicle stands at the line on green longer than a start-up, and as many vehicles
     # leave as with human drivers, within 10 %.
-    from ecorust.sumo import Leg, Scenario, run
-    from ecorust.sumo.signal import default_plan
+    from ecorust.sumo import run
 
-    legs = (
-        Leg("A", 1, 1, 250.0, 8.9408, inflow_vph_per_lane=600.0, signal_time_ratio=0.5),
-        Leg("B", 1, 1, 250.0, 8.9408, angle_deg=90.0, inflow_vph_per_lane=400.0, signal_time_ratio=0.4),
-        Leg("C", 1, 1, 250.0, 8.9408, angle_deg=180.0, inflow_vph_per_lane=600.0, signal_time_ratio=0.5),
-    )
-    scenario = Scenario("plan-20mph", legs, default_plan(legs), penetration=1.0, horizon_steps=600)
+    scenario = _three_legs("plan-20mph", 250.0, 8.9408, 600.0, 400.0, 0.5, 0.4, steps=600)
     longest, arrived = _longest_green_stand("plan", scenario)
     arrived_human = run(scenario, "human", 0, safety=False, score_emissions=False).metrics["vehicles_arrived"]
     assert longest <= 10.0, longest
@@ -288,15 +287,7 @@ def test_plan_stands_instead_of_creeping_behind_a_slow_queue():
     # start of its lane. Independent check, from SUMO's state: the seconds spent creeping in that
     # situation away from the lane start fall by at least half, and as many vehicles leave,
     # within 5 %.
-    from ecorust.sumo import Leg, Scenario
-    from ecorust.sumo.signal import default_plan
-
-    legs = (
-        Leg("A", 1, 1, 300.0, 13.9, inflow_vph_per_lane=900.0, signal_time_ratio=0.35),
-        Leg("B", 1, 1, 300.0, 13.9, angle_deg=90.0, inflow_vph_per_lane=400.0, signal_time_ratio=0.35),
-        Leg("C", 1, 1, 300.0, 13.9, angle_deg=180.0, inflow_vph_per_lane=900.0, signal_time_ratio=0.35),
-    )
-    scenario = Scenario("plan-creep", legs, default_plan(legs), penetration=1.0, horizon_steps=600)
+    scenario = _three_legs("plan-creep", 300.0, 13.9, 900.0, 400.0, 0.35, 0.35, steps=600)
     creep_without, arrived_without = _creeping("plan", scenario)
     creep_with, arrived_with = _creeping("plan:creep_gap=20", scenario)
     assert creep_without > 60.0, creep_without
