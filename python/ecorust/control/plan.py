@@ -54,7 +54,9 @@ at 20 % from 1.0 % [0.4, 1.7] to 1.34 % [0.50, 2.26] (issue-13 note, session 6).
 departure fixed on 20-mph approaches and controlled vehicles yielding to the lane changes they
 block (:attr:`ecorust.sumo.Scenario.yield_to_lane_changes`), the same protocol gives 4.47 %
 [2.53, 6.47] at 100 % (throughput +2.2 % [0.6, 4.3] against human), 1.30 % [0.42, 2.23] at 20 %
-and 0.80 % [0.33, 1.42] at 10 % (issue-13 note, session 12).
+and 0.80 % [0.33, 1.42] at 10 % (issue-13 note, session 12). E counts only the vehicles that complete
+the approach: at 100 % ``plan`` adds 3.9 s of upstream waiting per vehicle, and net of it (priced at
+idle) the 100 % figure is 2.89 % [1.15, 4.66] (20 %: 1.17 %, 10 %: 0.69 %; issue-13 note, session 13).
 
 Controller spec: ``plan`` or ``plan:suite=NAME,temperature=20,humidity=50,replan=2,...`` (any
 field of :class:`PlanSettings`). The suite must be the one the run is scored with (the CLI and
