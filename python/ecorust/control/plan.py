@@ -209,8 +209,8 @@ class PlanSettings:
     2015 gasoline car), so covering a gap in one move after standing should cost less.
 
     Measured on the 40 Salt Lake City intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves,
-    paired with ``plan``, 95 % bootstrap over intersections), ``creep_gap=20`` gives +0.19 points
-    [−0.10, +0.55] (throughput against human +1.6 % against ``plan``'s +2.2 %), so it is off by
+    paired with ``plan``, 95 % bootstrap over intersections), ``creep_gap=20`` gives +0.04 points
+    [−0.23, +0.37] (throughput against human +1.6 % against ``plan``'s +2.2 %), so it is off by
     default. Without the entry guard (``creep_entry=0``) it gives +1.30 [+0.76, +1.91], but throughput
     falls to +0.1 % and the mean upstream wait rises from 30.4 to 33.6 s (human 28.3 s): a gap held
     near the lane start keeps vehicles from entering the approach. Fewer vehicles then share the
