@@ -198,8 +198,9 @@ class PlanSettings:
     have: at intersections 1, 19 and 36 the default lost about 20 % of the throughput, and 30 m none."""
 
     creep_gap: float = 0.0
-    """Free space (m, beyond ``spacing_m``) that must open ahead of a controlled vehicle holding in a
-    creeping queue before it moves up (0: off, the default). A controlled vehicle slower than
+    """Free space (m: the gap to the rear of the vehicle ahead beyond the vehicle's own minGap) that
+    must open ahead of a controlled vehicle holding in a creeping queue before it moves up (0: off,
+    the default). A controlled vehicle slower than
     ``creep_mps`` that has closed up to within ``creep_close`` m of free space behind a vehicle
     slower than ``creep_mps`` that is not starting off (accelerating by less than ``creep_start``
     m/s² over the last step) comes to rest and holds, until the free space ahead reaches
@@ -434,6 +435,7 @@ class PlanController(Controller):
                 out[j] = min(out[j], max(s.accel_min, -speed[j] / step))
         self._holding = holding
         return out
+
 
 def plan_single(
     suite: Any,
