@@ -105,14 +105,15 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
 
 
 def idle_rates(results, suites) -> pl.DataFrame:  # noqa: ANN001
-    """Per run and suite, ``idle_g_per_s``: the mean idle CO2 rate (g/s) of the run's demand (its vehicles'
-    class, fuel and model year) under the suite, averaged over the scoring conditions; the price of a
-    second of upstream waiting in E net of the upstream wait (:func:`net_of_wait`)."""
+    """Per human run and suite, ``idle_g_per_s``: the mean idle CO2 rate (g/s) of the run's demand (its
+    vehicles' class, fuel and model year) under the suite, averaged over the scoring conditions; the price of
+    a second of upstream waiting in E net of the upstream wait (:func:`net_of_wait`, which reads the human
+    run's rate only, so the controllers' runs, on the same demand, get none)."""
     from ecorust.emissions import DEFAULT_CONDITIONS
 
     rows = []
     for result in results:
-        if result.failed or not result.vehicles.height:
+        if result.failed or not result.vehicles.height or result.controller != "human":
             continue
         vehicles = result.vehicles
         for suite in suites:
