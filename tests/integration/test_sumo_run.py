@@ -155,3 +155,38 @@ def test_batch_records_failures_and_continues(tmp_path):
     results = run_many([(bad, "human", 0), (four_way(horizon_steps=40), "human", 0)], safety=False, score_emissions=False)
     assert results[0].failed and results[0].error
     assert not results[1].failed and results[1].metrics["vehicles_loaded"] > 0
+
+
+def test_glosa_advises_at_the_control_active_light_only():
+    """SUMO's GLOSA device advises at every light it approaches; ecorust's ``glosa`` only at ``TL``.
+
+    On a feeder (before the ghost neighbour's light) a speed factor of exactly ``max_speedfactor``
+    is the device's "speed up for the ghost's green" advice: it appears under ``glosa:ghosts=1``
+    and never under plain ``glosa``, which still advises on the approaches to ``TL``.
+    """
+    import re
+
+    import libsumo
+
+    feeder = re.compile(r"^[A-F][ABC]2[A-F]$")
+    seen: dict[str, dict[str, int]] = {}
+    for spec in ("glosa:max_speedfactor=1.3", "glosa:max_speedfactor=1.3,ghosts=1"):
+        simulation = Simulation(four_way(penetration=1.0, inflow=500.0, horizon_steps=600), spec)
+        counts = {"feeder": 0, "approach": 0}
+        try:
+            simulation.reset(2)
+            while not simulation.done:
+                for vehicle in libsumo.vehicle.getIDList():
+                    if abs(libsumo.vehicle.getSpeedFactor(vehicle) - 1.3) < 1e-9:
+                        road = libsumo.vehicle.getRoadID(vehicle)
+                        if feeder.match(road):
+                            counts["feeder"] += 1
+                        elif road.endswith("2TL"):
+                            counts["approach"] += 1
+                simulation.step()
+        finally:
+            simulation.close()
+        seen[spec] = counts
+    scoped, everywhere = seen["glosa:max_speedfactor=1.3"], seen["glosa:max_speedfactor=1.3,ghosts=1"]
+    assert scoped["feeder"] == 0 and scoped["approach"] > 0, seen
+    assert everywhere["feeder"] > 0, seen

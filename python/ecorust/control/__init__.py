@@ -131,15 +131,26 @@ class GlosaController(Controller):
     (SUMO's default 1.1: an equipped vehicle may drive up to 10 % above the speed limit to make
     a green) and ``--device.glosa.min-speed`` (default 5 m/s, the lowest advised coasting speed);
     plain ``glosa`` keeps SUMO's defaults.
+
+    The device advises only at the control-active intersection ``TL``, like every other
+    controller here: the ghost neighbours' lights get SUMO's per-light ``device.glosa.range``
+    parameter 0. Without it (``glosa:ghosts=1``, the behaviour before 2026-12-24) the device also
+    eco-drives the vehicles through the ghost on the feeder and on the exit, which shortens the
+    upstream wait and smooths the arrivals, a gain at the neighbour that a per-intersection
+    assessment would count twice (issue-13 note, session 14).
     """
 
     name = "glosa"
     needs_observations = False
     sumo_device = "glosa"
     OPTIONS = {"max_speedfactor": "--device.glosa.max-speedfactor", "min_speed": "--device.glosa.min-speed"}
+    #: Settings of the spec that are not SUMO options.
+    LOCAL = {"ghosts"}
 
     def __init__(self, options: dict[str, float] | None = None):
-        self.options = dict(options or {})
+        options = dict(options or {})
+        self.ghosts = bool(options.pop("ghosts", 0.0))
+        self.options = options
 
     def sumo_options(self) -> list[str]:
         """SUMO command-line options of the device settings given in the spec."""
@@ -285,7 +296,7 @@ def _random(argument: str | None) -> Controller:
 
 
 def _glosa(argument: str | None) -> Controller:
-    options = parse_settings_spec("glosa", argument, GlosaController.OPTIONS)
+    options = parse_settings_spec("glosa", argument, set(GlosaController.OPTIONS) | GlosaController.LOCAL)
     for key, value in options.items():
         if value < 0.0:
             raise ConfigError(f"controller `glosa:{argument}`: `{key}` must be finite and ≥ 0, got {value}")

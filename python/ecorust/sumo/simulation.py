@@ -330,6 +330,15 @@ class Simulation:
         self._speed_set: set[str] = set()
         self._last: list[str] | None = None
         self._timer = self._read_timer(libsumo)
+        if self.controller.sumo_device == "glosa" and not getattr(self.controller, "ghosts", False):
+            # SUMO's GLOSA device advises at every signal it approaches, the ghost neighbours'
+            # included (MSDevice_GLOSA: range = min(the vehicle's, the light's
+            # ``device.glosa.range`` parameter)). The comparison is eco-driving at the
+            # control-active intersection, as ``plan`` and the policies do, so the ghosts' lights
+            # get range 0 unless the spec says ``glosa:ghosts=1``.
+            for light in libsumo.trafficlight.getIDList():
+                if light != "TL":
+                    libsumo.trafficlight.setParameter(light, "device.glosa.range", "0")
         timer = self._timer
         self._kernel.set_run(
             self._index_of, np.asarray(self._eco, dtype=bool), np.asarray(self._turn, dtype=np.int64),

@@ -74,7 +74,7 @@ def test_settings_spec_parser_reads_numbers_and_text_and_skips_empty_parts():
     ("plan:replan=inf", "controller `plan:replan=inf`: `replan` must be finite, got `inf`"),
     ("anticipate:nope=1", "controller `anticipate:nope=1`: unknown setting `nope`; known: "),
     ("anticipate:lead=nan", "controller `anticipate:lead=nan`: `lead` must be finite, got `nan`"),
-    ("glosa:nope=1", "controller `glosa:nope=1`: unknown setting `nope`; known: max_speedfactor, min_speed"),
+    ("glosa:nope=1", "controller `glosa:nope=1`: unknown setting `nope`; known: ghosts, max_speedfactor, min_speed"),
     ("glosa:min_speed=-1", "controller `glosa:min_speed=-1`: `min_speed` must be finite and ≥ 0, got -1.0"),
 ])
 def test_every_settings_spec_is_refused_the_same_way(spec, message):
