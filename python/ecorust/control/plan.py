@@ -227,6 +227,16 @@ class PlanSettings:
     −1.09] paired with ``plan``, and more than the wait is worth (E net of the upstream wait priced at
     idle 0.99 % against ``plan``'s 1.91 %): the glides that begin at the lane start carry much of the
     gain (issue-13 note, session 13)."""
+    pack: float = 0.0
+    """Distance (m) from the start of its lane (0: off, the default). When the rearmost vehicle in a lane
+    is within ``pack`` m of the lane start and slower than ``pack_mps``, the queue or the slow platoon
+    of that lane reaches back to its entry, and every controlled vehicle in the lane drives toward
+    the speed limit behind its leader (SUMO's safe speed keeps the gap) instead of holding back for
+    its plan. A glide spreads the vehicles of a red over more road than a standing queue does. On an
+    approach whose storage is in demand, the vehicles that no longer fit wait upstream, where E does
+    not count them (at SLC 16, off-peak, ``plan`` keeps 14.0 vehicles on leg B on average against
+    human's 22.6)."""
+    pack_mps: float = 5.0
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -391,9 +401,30 @@ class PlanController(Controller):
             free = (limit - speed) / self.settings.tau
             accel = np.where(position < self.settings.entry_free,
                              np.maximum(accel, np.clip(free, self.settings.accel_min, self.settings.accel_max)), accel)
+        if self.settings.pack > 0:
+            accel = self._pack(state, rows_all, rows, speed, limit, np.asarray(accel, dtype=np.float64))
         if self.settings.creep_gap > 0:
             accel = self._no_creep(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
         return accel
+
+    def _pack(self, state: Any, rows_all: np.ndarray, rows: np.ndarray, speed: np.ndarray, limit: np.ndarray,
+              accel: np.ndarray) -> np.ndarray:
+        """Accelerations with :attr:`PlanSettings.pack` applied (see there)."""
+        s = self.settings
+        lane = state.lane_key[rows_all]
+        position = state.position_m[rows_all]
+        # The rearmost vehicle of each lane: the smallest position from the lane start.
+        order = np.lexsort((position, lane))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = lane[order][1:] != lane[order][:-1]
+        rear = order[first]
+        full = set(lane[rear][(position[rear] < s.pack) & (state.speed_mps[rows_all][rear] < s.pack_mps)].tolist())
+        if not full:
+            return accel
+        ego = rows >= 0
+        packed = ego & np.isin(np.where(ego, lane[np.maximum(rows, 0)], -1), list(full))
+        free = np.clip((limit - speed) / s.tau, s.accel_min, s.accel_max)
+        return np.where(packed, np.maximum(accel, free), accel)
 
     def _no_creep(self, state: Any, rows_all: np.ndarray, rows: np.ndarray, speed: np.ndarray,
                   accel: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import polars as pl
 import pytest
 
 from ecorust.control import FEATURES, get_controller
@@ -390,12 +391,33 @@ def test_glosa_settings_reach_sumo_and_bad_ones_are_refused():
 
 def test_glosa_speed_factor_bounds_the_speed_in_sumo():
     # SUMO's GLOSA may speed an equipped vehicle up to max_speedfactor × the limit to make a green
-    # (default 1.1); with 1.0 no vehicle exceeds the 13.9-m/s limit of the test approaches.
+    # (default 1.1); with 1.0 no vehicle exceeds the 13.9-m/s limit of the test approaches. The
+    # device advises at the control-active light only, where a speed-up is rarer than it was with
+    # the ghosts' lights too: 1,200 steps have one (400 did only with the ghosts, `glosa:ghosts=1`).
     from ecorust.sumo import run
 
-    scenario = _scenario(steps=400)
+    scenario = _scenario(steps=1200)
     capped = run(scenario, "glosa:max_speedfactor=1.0", seed=0, safety=False, score_emissions=False)
     assert capped.trajectories.height > 0
     assert capped.trajectories["speed"].max() <= 13.9 + 0.05
     free = run(scenario, "glosa:max_speedfactor=1.3", seed=0, safety=False, score_emissions=False)
     assert free.trajectories["speed"].max() > 13.9 + 0.5
+
+
+def test_plan_packing_stores_more_vehicles_on_an_oversaturated_approach():
+    # A and C get 900 veh/h on one lane at a 0.4 green share (capacity about 500 veh/h): the queue
+    # reaches back to the lane start every red. With `pack` the controlled vehicles of a lane whose
+    # rear stands at its entry close up behind their leaders, so the approach holds more vehicles
+    # than under `plan` and fewer wait upstream (independent of the planner: counted in SUMO).
+    from ecorust.sumo import run
+
+    scenario = _three_legs("pack-test", 150.0, 13.9, 900.0, 200.0, 0.4, 0.4, steps=800)
+    _option_is_safe_deterministic_and_acts("plan:pack=30,pack_mps=2", "plan", scenario, 100)
+    stored, wait = {}, {}
+    for spec in ("plan", "plan:pack=30,pack_mps=2"):
+        result = run(scenario, spec, seed=0, safety=False, score_emissions=False)
+        approach = result.trajectories.filter(pl.col("segment") == "approach")
+        stored[spec] = approach.group_by("t").len()["len"].mean()
+        wait[spec] = result.metrics["upstream_wait_s"]
+    assert stored["plan:pack=30,pack_mps=2"] > stored["plan"], stored
+    assert wait["plan:pack=30,pack_mps=2"] < wait["plan"], wait
