@@ -28,6 +28,11 @@ and ``ttc_severe``);
 ``--paired "A|B;…"`` adds E(A) − E(B) in points for each pair of controller specs, paired by
 intersection and seed, with a 95 % bootstrap over intersections (``OUT/paired.csv``; with
 ``--combine`` too);
+``--select "A;B"`` adds E of the study's zero-shot choice: per intersection, the controller among A, B
+and ``human`` of lowest CO2 per vehicle that keeps throughput and does not raise the upstream wait against
+``human`` (paired rule of :func:`ecorust.assess.constraints.paired_tests`), chosen on the seeds it is
+scored on (as the study does) and, as a check on that in-sample choice, on the other half of the seeds
+(``OUT/selection.csv``; with ``--combine`` too);
 every row also has the throughput change
 (Σ vehicles through the stop lines / Σ of ``human``, over intersection × seed, with its 95 %
 bootstrap interval over intersections), the upstream waiting time, and E net of the change in upstream
@@ -259,6 +264,71 @@ def paired_differences(runs: pl.DataFrame, pairs: list[tuple[str, str]], seed: i
     return pl.DataFrame(rows)
 
 
+def choose(runs: pl.DataFrame, candidates: list[str], select_seeds: set[int] | None = None) -> pl.DataFrame:
+    """The study's zero-shot choice per intersection, on one suite and adoption level's runs.
+
+    Among ``candidates`` (and ``human``), the controller of lowest mean CO2 per vehicle over the seeds in
+    ``select_seeds`` (all when ``None``) that passes the network constraints against the human runs on all
+    seeds: throughput not lower and upstream wait not higher, by the paired rule of
+    :func:`ecorust.assess.constraints.paired_tests` (a loss rejects when it exceeds its 95 % interval
+    half-width and the practical tolerance; throughput is in veh/h here, so its one-vehicle floor is one
+    veh/h, stricter than the assessment's). The constraints use every seed whatever ``select_seeds`` is, so
+    that a choice on fewer seeds is not a more permissive test. Returns ``intersection``, ``chosen``.
+    """
+    from ecorust.assess.constraints import paired_tests
+
+    pool = runs.filter(pl.col("controller").is_in(["human", *candidates]))
+    metrics = pool.select(
+        pl.col("intersection").alias("run_group"), "controller", pl.col("seed").alias("replicate"),
+        pl.col("throughput_vph").alias("throughput_veh"), "upstream_wait_s")
+    tests = paired_tests(metrics) if pool.filter(pl.col("controller") != "human").height else pl.DataFrame(
+        schema={"run_group": pl.String, "controller": pl.String, "passes_throughput": pl.Boolean, "passes_wait": pl.Boolean})
+    ranked = pool if select_seeds is None else pool.filter(pl.col("seed").is_in(sorted(select_seeds)))
+    means = ranked.group_by("intersection", "controller").agg(pl.col("co2_g_per_vehicle").mean().alias("g"))
+    passing = tests.filter(pl.col("passes_throughput") & pl.col("passes_wait")).select(
+        pl.col("run_group").alias("intersection"), "controller")
+    allowed = pl.concat([passing, means.filter(pl.col("controller") == "human").select("intersection", "controller")])
+    return (means.join(allowed, on=["intersection", "controller"]).sort("intersection", "g", "controller")
+            .group_by("intersection", maintain_order=True).agg(pl.col("controller").first().alias("chosen")))
+
+
+def zero_shot(runs: pl.DataFrame, candidates: list[str], seed: int = 0, draws: int = 4000) -> pl.DataFrame:
+    """E of the study's zero-shot choice (:func:`choose`) per suite and adoption level, 95 % bootstrap over
+    intersections. ``e_pct``: chosen on the same seeds it is scored on (the study's in-sample choice);
+    ``e_cross_pct``: seeds split in two halves (even / odd), each half scored with the controller ranked
+    first on the other half, so no seed scores its own ranking (the constraints use all seeds). Also how many intersections chose each controller."""
+    runs = with_adoption(runs)
+    rows = []
+    for suite in runs["suite"].unique().sort().to_list():
+        mine = runs.filter(pl.col("suite") == suite)
+        human = mine.filter(pl.col("controller") == "human")
+        levels = sorted(set(mine.filter(pl.col("controller").is_in(candidates))["adoption"].drop_nulls().to_list()))
+        for level in levels:
+            level_runs = pl.concat([human, mine.filter(pl.col("controller").is_in(candidates) & (pl.col("adoption") == level))])
+            seeds = sorted(set(level_runs["seed"].to_list()))
+            halves = [{s for s in seeds if s % 2 == 0}, {s for s in seeds if s % 2 == 1}]
+            chosen = choose(level_runs, candidates)
+            scored = []
+            for name, picks in (("all", [(chosen, set(seeds))]),
+                                ("cross", [(choose(level_runs, candidates, halves[1 - k]), halves[k]) for k in (0, 1)])):
+                parts = [level_runs.filter(pl.col("seed").is_in(sorted(scored_seeds)))
+                         .join(choice, left_on=["intersection", "controller"], right_on=["intersection", "chosen"])
+                         for choice, scored_seeds in picks]
+                scored.append((name, pl.concat(parts)))
+            row = {"suite": suite, "adoption": level, "candidates": ";".join(candidates)}
+            for name, frame in scored:
+                common = frame.select("intersection", "seed").join(human.select("intersection", "seed"), on=["intersection", "seed"])
+                point, low, high = bootstrap_ratio(per_intersection(frame.join(common, on=["intersection", "seed"]), "co2_g_per_vehicle"),
+                                                   per_intersection(human.join(common, on=["intersection", "seed"]), "co2_g_per_vehicle"),
+                                                   np.random.default_rng(seed), draws)
+                key = "e" if name == "all" else "e_cross"
+                row.update({f"{key}_pct": point, f"{key}_low": low, f"{key}_high": high})
+            counts = chosen.group_by("chosen").len()
+            row["chosen"] = ", ".join(f"{name} {count}" for name, count in sorted(counts.iter_rows(), key=lambda r: -r[1]))
+            rows.append(row)
+    return pl.DataFrame(rows)
+
+
 def summarise(runs: pl.DataFrame, ceilings: pl.DataFrame, seed: int = 12, optima: pl.DataFrame | None = None) -> pl.DataFrame:
     rng = np.random.default_rng(seed)
     # Streams of their own for the throughput and safety intervals, so E's intervals do not depend on them.
@@ -330,8 +400,12 @@ def main() -> None:
     parser.add_argument("--paired", default=None, metavar="A|B;C|D",
                         help="also E(A) − E(B) in points, paired by intersection and seed, with a 95 %% bootstrap "
                              "over intersections, for each `A|B` pair of controller specs → OUT/paired.csv")
+    parser.add_argument("--select", default=None, metavar="A;B",
+                        help="also E of the study's zero-shot choice per intersection among these controller specs "
+                             "and human, under the throughput and upstream-wait constraints → OUT/selection.csv")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    candidates = [item.strip() for item in (args.select or "").split(";") if item.strip()]
     pairs = []
     for item in (args.paired or "").split(";"):
         if item.strip():
@@ -346,7 +420,7 @@ def main() -> None:
         ceilings = pl.concat(held) if held else pl.DataFrame()
         optima = [pl.read_parquet(folder / "optimum.parquet") for folder in folders if (folder / "optimum.parquet").exists()]
         report(runs, ceilings, args.out, runs["suite"][0], pl.concat(optima, how="diagonal_relaxed") if optima else None,
-               pairs)
+               pairs, candidates)
         return
     names = args.suites.split(",")
     suites = [load_suite(name) for name in names]
@@ -374,7 +448,7 @@ def main() -> None:
     runs = pl.concat(all_runs, how="diagonal_relaxed")
     ceilings = pl.concat(all_ceilings) if all_ceilings else pl.DataFrame()
     report(runs, ceilings, args.out, names[0], pl.concat(all_optima, how="diagonal_relaxed") if all_optima else None,
-           pairs)
+           pairs, candidates)
 
 
 def unique_runs(runs: pl.DataFrame) -> pl.DataFrame:
@@ -394,8 +468,9 @@ def unique_runs(runs: pl.DataFrame) -> pl.DataFrame:
 
 
 def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: str, optima: pl.DataFrame | None = None,
-           pairs: list[tuple[str, str]] | None = None) -> None:
-    """Print and write the summary, the backlog counts, E without the flagged runs, and the paired differences."""
+           pairs: list[tuple[str, str]] | None = None, candidates: list[str] | None = None) -> None:
+    """Print and write the summary, the backlog counts, E without the flagged runs, the paired differences and
+    the zero-shot choice."""
     summary = summarise(runs, ceilings, optima=optima)
     summary.write_csv(out / "summary.csv")
     flagged = runs.filter(pl.col("suite") == first_suite)
@@ -420,6 +495,14 @@ def report(runs: pl.DataFrame, ceilings: pl.DataFrame, out: Path, first_suite: s
         for row in differences.iter_rows(named=True):
             print(f"{row['suite']} p={row['adoption']}: {row['a']} − {row['b']}: {row['difference_points']:+.2f} points "
                   f"[{row['low']:+.2f}, {row['high']:+.2f}] ({row['intersections']} intersections, {row['runs']} runs)")
+
+    if candidates:
+        selection = zero_shot(runs, candidates)
+        selection.write_csv(out / "selection.csv")
+        for row in selection.iter_rows(named=True):
+            print(f"{row['suite']} p={row['adoption']}: zero-shot choice among {row['candidates']}, human: "
+                  f"E {row['e_pct']:.2f} % [{row['e_low']:.2f}, {row['e_high']:.2f}], chosen on other seeds "
+                  f"{row['e_cross_pct']:.2f} % [{row['e_cross_low']:.2f}, {row['e_cross_high']:.2f}] ({row['chosen']})")
 
 
 if __name__ == "__main__":

@@ -71,3 +71,29 @@ def test_e_net_of_the_upstream_wait_charges_the_extra_wait_at_idle(script):
     assert script.net_of_wait(group.drop("idle_g_per_s"), human.drop("idle_g_per_s"), rng) == {}
     row = script.summarise(runs, pl.DataFrame()).filter(pl.col("controller") == "a").row(0, named=True)
     assert row["e_pct"] == pytest.approx(10.0) and row["e_net_pct"] == pytest.approx(5.0)
+
+
+def test_the_zero_shot_choice_skips_a_controller_that_raises_the_upstream_wait(script):
+    # `plan` saves 10 % everywhere but adds 10 s of upstream wait at intersection 0 (beyond the paired
+    # rule's 1-s floor, with no noise); `glosa` saves 5 % and changes no traffic measure. The choice is
+    # glosa at 0 and plan at 1–3: E = 100·(1 − (190 + 3·180) / (4·200)) = 8.75 %, in and out of sample.
+    rows = []
+    for controller, grams in (("human", 200.0), ("plan", 180.0), ("glosa", 190.0)):
+        for intersection in "0123":
+            for seed in range(4):
+                wait = 20.0 + seed + (10.0 if (controller, intersection) == ("plan", "0") else 0.0)
+                rows.append({"suite": "neuralmoves", "controller": controller, "seed": seed, "intersection": intersection,
+                             "scenario_key": f"salt-lake-city/{intersection}/peak/p{'1' if controller == 'human' else '1.0'}",
+                             "co2_g_per_vehicle": grams, "throughput_vph": 500.0 + seed, "upstream_wait_s": wait})
+    runs = pl.DataFrame(rows)
+    chosen = script.choose(runs, ["plan", "glosa"]).sort("intersection")
+    assert chosen["chosen"].to_list() == ["glosa", "plan", "plan", "plan"]
+    row = script.zero_shot(runs, ["plan", "glosa"]).row(0, named=True)
+    assert row["e_pct"] == pytest.approx(8.75) and row["e_cross_pct"] == pytest.approx(8.75)
+    # Bootstrap over the 4 intersections (E 5 % at 0, 10 % elsewhere): 3 or 4 draws of intersection 0
+    # (E ≤ 6.25 %) have probability 5.1 % > 2.5 %, none of it 31.6 %, so the interval is [6.25, 10].
+    assert row["e_low"] == pytest.approx(6.25) and row["e_high"] == pytest.approx(10.0)
+    assert row["chosen"] == "plan 3, glosa 1"
+    # Without glosa the intersection whose only candidate fails falls back to human driving (E 0 there).
+    alone = script.zero_shot(runs, ["plan"]).row(0, named=True)
+    assert alone["e_pct"] == pytest.approx(7.5) and alone["chosen"] == "plan 3, human 1"
