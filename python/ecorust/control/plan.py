@@ -235,7 +235,13 @@ class PlanSettings:
     its plan. A glide spreads the vehicles of a red over more road than a standing queue does. On an
     approach whose storage is in demand, the vehicles that no longer fit wait upstream, where E does
     not count them (at SLC 16, off-peak, ``plan`` keeps 14.0 vehicles on leg B on average against
-    human's 22.6)."""
+    human's 22.6).
+
+    Measured on the 40 Salt Lake City intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves, paired
+    with ``plan``, 95 % bootstrap over intersections), ``pack=30,pack_mps=2`` gives −0.55 points [−1.05,
+    −0.17] and ``pack=30,pack_mps=5`` −1.92 [−2.86, −1.13]. They cut the upstream wait by only 0.6 and
+    1.5 s per vehicle of ``plan``'s 2.2 s, and E net of the upstream wait falls too (1.67 % and 0.76 %
+    against 1.94 %), so it is off by default (issue-13 note, session 14)."""
     pack_mps: float = 5.0
     creep_close: float = 3.0
     creep_mps: float = 3.0
