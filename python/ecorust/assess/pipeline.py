@@ -702,8 +702,8 @@ def _default_candidates(notes: list[str], variants: Sequence[str] = ("pi1", "pi2
         if plan:
             candidates.append("plan")
         else:
-            notes.append("`plan` is not a default candidate of this profile (it has not beaten glosa on real "
-                         "intersections yet; see `ecorust.assess.profiles.Profile.plan_candidate`): "
+            notes.append("`plan` is not a default candidate of this profile, for its cost (a run at 100 % "
+                         "adoption costs 5–6× a human run; see `ecorust.assess.profiles.Profile.plan_candidate`): "
                          "add it with --controller plan.")
     candidates.append("glosa")
     return candidates

@@ -72,10 +72,15 @@ class Profile:
         policies on ``plan``); otherwise they are left out with a note.
     plan_candidate
         ``plan`` among the default candidates (when registered). The quick profile leaves it
-        out: measured on 6 Salt Lake City intersections × 2 seeds (600 steps, 100 % adoption,
-        neuralmoves) it never emitted less than ``glosa`` (E 1.2 % [−1.6, 3.7] against 6.8 %
-        [3.5, 10.4]) at twice glosa's CPU, so it would double the quick run without changing
-        the choice; ``--controller plan`` adds it.
+        out for its cost: a ``plan`` run at 100 % adoption costs 5–6× a human run, which would
+        multiply the quick job's time. On the 40 Salt Lake City intersections (5 seeds × 1,500
+        steps, neuralmoves, 95 % bootstrap over intersections) it beats ``glosa`` by E at every
+        adoption level (at 100 %: +1.32 points [+0.03, +2.76] at peak, +1.56 [+0.05, +3.21]
+        off-peak), but it adds 3.5–3.9 s of upstream waiting per vehicle at 100 %, so the
+        constraints reject it at 17 of the 40 intersections at peak (issue-13 note, session 14);
+        ``--controller plan`` adds it. (Before 2026-12-24, 6 intersections × 2 seeds × 600 steps
+        gave ``plan`` 1.2 % [−1.6, 3.7] against 6.8 % [3.5, 10.4] for a GLOSA that also eco-drove
+        the ghost neighbours, and an older ``plan``.)
     ceiling
         Also run the signal-free ceiling (:mod:`ecorust.assess.ceiling`): per baseline run, one
         human run per signal group with that group held green (``--ceiling``; on in the ``full``
