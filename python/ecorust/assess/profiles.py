@@ -76,8 +76,9 @@ class Profile:
         multiply the quick job's time. On the 40 Salt Lake City intersections (5 seeds × 1,500
         steps, neuralmoves, 95 % bootstrap over intersections) it beats ``glosa`` by E at every
         adoption level (at 100 %: +1.32 points [+0.03, +2.76] at peak, +1.56 [+0.05, +3.21]
-        off-peak), but it adds 3.5–3.9 s of upstream waiting per vehicle at 100 %, so the
-        constraints reject it at 17 of the 40 intersections at peak (issue-13 note, session 14);
+        off-peak), but it adds 3.5–3.9 s of upstream waiting per vehicle at 100 %, and the paired
+        upstream-wait test rejects it at 17 of the 40 intersections at peak
+        (``scripts/measure_issue12.py --select``; issue-13 note, session 14);
         ``--controller plan`` adds it. (Before 2026-12-24, 6 intersections × 2 seeds × 600 steps
         gave ``plan`` 1.2 % [−1.6, 3.7] against 6.8 % [3.5, 10.4] for a GLOSA that also eco-drove
         the ghost neighbours, and an older ``plan``.)
