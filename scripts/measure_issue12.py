@@ -284,7 +284,9 @@ def choose(runs: pl.DataFrame, candidates: list[str], select_seeds: set[int] | N
     tests = paired_tests(metrics) if pool.filter(pl.col("controller") != "human").height else pl.DataFrame(
         schema={"run_group": pl.String, "controller": pl.String, "passes_throughput": pl.Boolean, "passes_wait": pl.Boolean})
     ranked = pool if select_seeds is None else pool.filter(pl.col("seed").is_in(sorted(select_seeds)))
-    means = ranked.group_by("intersection", "controller").agg(pl.col("co2_g_per_vehicle").mean().alias("g"))
+    # A controller with no finite CO2 on the ranking seeds (failed runs) is never chosen.
+    means = (ranked.group_by("intersection", "controller").agg(pl.col("co2_g_per_vehicle").fill_nan(None).mean().alias("g"))
+             .filter(pl.col("g").is_not_null()))
     passing = tests.filter(pl.col("passes_throughput") & pl.col("passes_wait")).select(
         pl.col("run_group").alias("intersection"), "controller")
     allowed = pl.concat([passing, means.filter(pl.col("controller") == "human").select("intersection", "controller")])
@@ -296,7 +298,8 @@ def zero_shot(runs: pl.DataFrame, candidates: list[str], seed: int = 0, draws: i
     """E of the study's zero-shot choice (:func:`choose`) per suite and adoption level, 95 % bootstrap over
     intersections. ``e_pct``: chosen on the same seeds it is scored on (the study's in-sample choice);
     ``e_cross_pct``: seeds split in two halves (even / odd), each half scored with the controller ranked
-    first on the other half, so no seed scores its own ranking (the constraints use all seeds). Also how many intersections chose each controller."""
+    first on the other half, so no seed scores its own ranking (the constraints use all seeds). ``chosen``:
+    how many intersections chose each controller (in sample)."""
     runs = with_adoption(runs)
     rows = []
     for suite in runs["suite"].unique().sort().to_list():
