@@ -56,7 +56,10 @@ block (:attr:`ecorust.sumo.Scenario.yield_to_lane_changes`), the same protocol g
 [2.53, 6.47] at 100 % (throughput +2.2 % [0.6, 4.3] against human), 1.30 % [0.42, 2.23] at 20 %
 and 0.80 % [0.33, 1.42] at 10 % (issue-13 note, session 12). E counts only the vehicles that complete
 the approach: at 100 % ``plan`` adds 3.9 s of upstream waiting per vehicle, and net of it (priced at
-idle) the 100 % figure is 2.89 % [1.15, 4.66] (20 %: 1.17 %, 10 %: 0.69 %; issue-13 note, session 13).
+idle) the 100 % figure is 2.94 % [1.20, 4.76] (20 %: 1.17 %, 10 %: 0.69 %; issue-13 note, sessions 13–14).
+Against SUMO's GLOSA advising at the control-active intersection only, the same protocol gives ``plan``
++1.32 points [+0.03, +2.76] at 100 % by E (off-peak +1.56 [+0.05, +3.21]) and −0.55 [−1.62, +0.51] net of the
+upstream wait (off-peak −0.18 [−1.39, +1.08]); at 20 % and 10 % it is ahead by both (session 14).
 
 Controller spec: ``plan`` or ``plan:suite=NAME,temperature=20,humidity=50,replan=2,...`` (any
 field of :class:`PlanSettings`). The suite must be the one the run is scored with (the CLI and
