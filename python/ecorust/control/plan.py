@@ -407,9 +407,7 @@ class PlanController(Controller):
         if self.settings.entry_free > 0:
             at_entry = (where >= 0) & (rows >= 0)
             position = np.where(at_entry, state.position_m[np.maximum(where, 0)], np.inf)
-            free = (limit - speed) / self.settings.tau
-            accel = np.where(position < self.settings.entry_free,
-                             np.maximum(accel, np.clip(free, self.settings.accel_min, self.settings.accel_max)), accel)
+            accel = self._no_slower_than_free(accel, position < self.settings.entry_free, speed, limit)
         if self.settings.pack > 0:
             accel = self._pack(state, rows_all, rows, speed, limit, np.asarray(accel, dtype=np.float64))
         if self.settings.creep_gap > 0:
@@ -432,8 +430,16 @@ class PlanController(Controller):
             return accel
         ego = rows >= 0
         packed = ego & np.isin(np.where(ego, lane[np.maximum(rows, 0)], -1), list(full))
+        return self._no_slower_than_free(accel, packed, speed, limit)
+
+    def _no_slower_than_free(self, accel: np.ndarray, mask: np.ndarray, speed: np.ndarray,
+                             limit: np.ndarray) -> np.ndarray:
+        """``accel`` raised, where ``mask``, to at least the acceleration toward the speed limit (``(limit −
+        speed) / tau`` within the planned bounds; SUMO's safe speed still applies): ``entry_free`` and
+        ``pack``'s "drive on behind the leader"."""
+        s = self.settings
         free = np.clip((limit - speed) / s.tau, s.accel_min, s.accel_max)
-        return np.where(packed, np.maximum(accel, free), accel)
+        return np.where(mask, np.maximum(accel, free), accel)
 
     def _no_creep(self, state: Any, rows_all: np.ndarray, rows: np.ndarray, speed: np.ndarray,
                   accel: np.ndarray) -> np.ndarray:
