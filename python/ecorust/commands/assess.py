@@ -23,8 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                              "synthetic), IntersectionZoo city folder, or approach table (default: salt-lake-city)")
     parser.add_argument("--output", type=Path, default=Path("ecorust-out"), help="output folder (default: ecorust-out)")
     parser.add_argument("--profile", default="quick", choices=("smoke", "quick", "full", "study-faithful"),
-                        help="smoke: 2 intersections, seconds; quick (default): every intersection, 3 seeds, ≤ 15 min "
-                             "on 2 cores for the 40 Salt Lake City intersections (measured 5.0–5.3 min); full: the study's settings; study-faithful: the study's "
+                        help="smoke: 2 intersections, seconds; quick (default): every intersection, 3 seeds; the 40 Salt "
+                             "Lake City intersections on 2 cores took 5.0–5.3 min (2026-12-17), 19.4 min on a machine "
+                             "whose SUMO runs 5× slower (2026-12-24); full: the study's settings; study-faithful: the study's "
                              "modelling choices (its suite with floor as the default, its IDM posterior, 1,500 steps, 5 seeds)")
     parser.add_argument("--study-faithful", action="store_true", help="same as --profile study-faithful")
     parser.add_argument("--resume", action="store_true", help="keep the finished simulations of an earlier run in --output")

@@ -246,6 +246,15 @@ class PlanSettings:
     1.5 s per vehicle of ``plan``'s 2.2 s, and E net of the upstream wait falls too (1.67 % and 0.76 %
     against 1.94 %), so it is off by default (issue-13 note, session 14)."""
     pack_mps: float = 5.0
+    entry_busy: float = 0.0
+    """Distance (m) from the start of its lane (0: off, the default) within which a controlled vehicle
+    does not slow for its plan while another vehicle follows it within ``entry_gap`` m (SUMO's
+    follower, across the upstream ghost junction and its feeder): a glide that begins at the lane
+    start holds up the platoon the upstream signal discharges behind it, and the vehicles that do
+    not get through that green wait on the feeders. It is ``entry_free`` applied only where a
+    vehicle is behind (what a follower's BSM or the roadside unit's detection gives)."""
+    entry_gap: float = 30.0
+    """Gap (m, front of the follower to the rear of the vehicle) under which ``entry_busy`` applies."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -268,6 +277,9 @@ def parse_plan(argument: str | None) -> PlanSettings:
     """``"suite=neuralmoves,replan=1"`` → :class:`PlanSettings` (:class:`ConfigError` on bad input)."""
     known = {field.name for field in fields(PlanSettings)}
     settings = PlanSettings(**parse_settings_spec("plan", argument, known, text={"suite"}))
+    if not settings.entry_busy >= 0 or not settings.entry_gap > 0:
+        raise ConfigError(f"plan setting out of range in `{argument}`: entry_busy must be ≥ 0 and entry_gap > 0 "
+                          f"(got entry_busy={settings.entry_busy}, entry_gap={settings.entry_gap})")
     if not settings.tube >= 0 or not settings.coarse_step > 0:
         raise ConfigError(f"plan setting out of range in `{argument}`: tube must be ≥ 0 and coarse_step > 0 "
                           f"(got tube={settings.tube}, coarse_step={settings.coarse_step})")
@@ -404,6 +416,8 @@ class PlanController(Controller):
             keys, rows, np.ascontiguousarray(speed), np.ascontiguousarray(limit),
             np.ascontiguousarray(table, dtype=np.int64), _windows(o),
         )
+        if self.settings.entry_busy > 0:
+            accel = self._entry_busy(state, vehicle_ids, where, rows, speed, limit, np.asarray(accel, dtype=np.float64))
         if self.settings.entry_free > 0:
             at_entry = (where >= 0) & (rows >= 0)
             position = np.where(at_entry, state.position_m[np.maximum(where, 0)], np.inf)
@@ -413,6 +427,21 @@ class PlanController(Controller):
         if self.settings.creep_gap > 0:
             accel = self._no_creep(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
         return accel
+
+    def _entry_busy(self, state: Any, vehicle_ids: Sequence[str], where: np.ndarray, rows: np.ndarray,
+                    speed: np.ndarray, limit: np.ndarray, accel: np.ndarray) -> np.ndarray:
+        """Accelerations with :attr:`PlanSettings.entry_busy` applied (see there)."""
+        s = self.settings
+        position = np.where((where >= 0) & (rows >= 0), state.position_m[np.maximum(where, 0)], np.inf)
+        near = np.flatnonzero(position < s.entry_busy)
+        if not len(near):
+            return accel
+        follower = self._simulation._sumo.vehicle.getFollower
+        busy = np.zeros(len(accel), dtype=bool)
+        for j in near.tolist():
+            other, gap = follower(vehicle_ids[j], s.entry_gap)
+            busy[j] = bool(other) and 0 <= gap < s.entry_gap
+        return self._no_slower_than_free(accel, busy, speed, limit)
 
     def _pack(self, state: Any, rows_all: np.ndarray, rows: np.ndarray, speed: np.ndarray, limit: np.ndarray,
               accel: np.ndarray) -> np.ndarray:

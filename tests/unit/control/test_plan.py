@@ -421,3 +421,25 @@ def test_plan_packing_stores_more_vehicles_on_an_oversaturated_approach():
         wait[spec] = result.metrics["upstream_wait_s"]
     assert stored["plan:pack=30,pack_mps=2"] > stored["plan"], stored
     assert wait["plan:pack=30,pack_mps=2"] < wait["plan"], wait
+
+
+def test_plan_with_a_busy_entry_keeps_the_upstream_platoon_moving():
+    # A and C get 700 veh/h on one 150-m lane at a 0.45 green share. The upstream ghost discharges
+    # platoons into the approach; a glide that begins at the lane start holds them up, and the
+    # vehicles that miss the ghost's green wait on its feeders. With `entry_busy` a controlled
+    # vehicle with a follower close behind does not slow within 100 m of its lane start, so fewer
+    # wait upstream than under `plan` (counted in SUMO's outputs, independent of the planner).
+    from ecorust.sumo import run
+
+    scenario = _three_legs("entry-busy", 150.0, 13.9, 700.0, 300.0, 0.45, 0.35, steps=600)
+    _option_is_safe_deterministic_and_acts("plan:entry_busy=100", "plan", scenario, 100)
+    wait = {spec: run(scenario, spec, seed=0, safety=False, score_emissions=False).metrics["upstream_wait_s"]
+            for spec in ("plan", "plan:entry_busy=100")}
+    assert wait["plan:entry_busy=100"] < wait["plan"], wait
+
+
+def test_plan_entry_settings_out_of_range_are_refused():
+    with pytest.raises(ConfigError, match="entry_busy"):
+        get_controller("plan:entry_busy=-1")
+    with pytest.raises(ConfigError, match="entry_gap"):
+        get_controller("plan:entry_busy=50,entry_gap=0")
