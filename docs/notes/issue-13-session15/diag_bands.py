@@ -3,10 +3,13 @@
 Two single-lane three-leg test junctions (the ones of `tests/unit/control/test_plan.py`), 100 %
 adoption, seed 0, 600 steps, neuralmoves at 20 °C / 50 %: `human`, `plan` and
 `plan:entry_busy=100`. Distance is integrated from the speed from the vehicle's first row on the
-approach; bands of 50 m (the last holds everything from 200 m on). Run from the repository root:
+approach; bands of 50 m (the last holds everything from 200 m on). With arguments, a Salt Lake City
+intersection instead (its approaches pooled). Run from the repository root:
 
-    .venv/bin/python docs/notes/issue-13-session15/diag_bands.py
+    .venv/bin/python docs/notes/issue-13-session15/diag_bands.py [INTERSECTION HOUR STEPS]
 """
+
+import sys
 
 import numpy as np
 import polars as pl
@@ -27,8 +30,15 @@ def three_legs(key, length_m, inflow, cross_inflow, ratio, cross_ratio, steps=60
 
 def main():
     suite = load_suite("neuralmoves")
-    scenarios = {"250 m, 500 veh/h": three_legs("bands-250", 250.0, 500.0, 300.0, 0.4, 0.4),
-                 "150 m, 700 veh/h": three_legs("bands-150", 150.0, 700.0, 300.0, 0.45, 0.35)}
+    if len(sys.argv) > 1:
+        from ecorust.sumo import dataset_scenario
+
+        intersection, hour, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+        scenarios = {f"SLC {intersection} {hour}": dataset_scenario("salt-lake-city", intersection, hour=hour,
+                                                                  penetration=1.0, horizon_steps=steps)}
+    else:
+        scenarios = {"250 m, 500 veh/h": three_legs("bands-250", 250.0, 500.0, 300.0, 0.4, 0.4),
+                     "150 m, 700 veh/h": three_legs("bands-150", 150.0, 700.0, 300.0, 0.45, 0.35)}
     for name, scenario in scenarios.items():
         for spec in ("human", "plan", "plan:entry_busy=100"):
             result = run(scenario, spec, seed=0, safety=False)

@@ -155,7 +155,16 @@ class PlanSettings:
     +2.4 / +2.7 %), at 20 % 1.00 % [0.30, 1.76] / 1.17 % [0.25, 2.15] / 0.94 % [−0.02, 2.06] /
     0.78 % [−0.28, 1.95] for 0 / 10 / 15 / 20 g; 10 g is best at 20 % and within 0.2 points of the
     best at 100 % (the intervals all overlap). The 40-intersection run (issue-13 note, session 6)
-    reports the odd-numbered 20 apart, as held out."""
+    reports the odd-numbered 20 apart, as held out.
+
+    Re-measured with the upstream wait (issue-13 note, session 15; all 40 intersections, 3 seeds, 600
+    steps, peak, 100 %, paired with the default): 5 g / 0 g change E by −0.25 [−0.77, +0.14] / −0.51
+    [−1.22, +0.07] points and E net of the upstream wait by +0.20 [−0.12, +0.55] / +0.16 [−0.44, +0.65];
+    the upstream wait falls from 30.4 to 29.5 / 29.1 s per vehicle (human 28.3 s), throughput against
+    human from +2.2 % to +1.1 % / −0.3 %. Under the longer protocol (5 seeds × 1,500 steps, peak, 100 %)
+    0 g is worse: E −2.40 points [−3.88, −1.02] and E net of the wait −1.31 [−2.67, −0.01] paired with the
+    default, so the default stays 10 g. As an extra candidate of the zero-shot choice beside ``plan`` and
+    GLOSA it adds 0.34 points in sample and 0.09 ranked on other seeds under that protocol."""
     cooperative: float = 1.0
     """1 (default): a controlled vehicle ahead that plans to glide or cruise through is predicted to cross
     the stop line when its plan says (V2V, or the roadside unit that plans every connected vehicle
@@ -252,7 +261,14 @@ class PlanSettings:
     follower, across the upstream ghost junction and its feeder): a glide that begins at the lane
     start holds up the platoon the upstream signal discharges behind it, and the vehicles that do
     not get through that green wait on the feeders. It is ``entry_free`` applied only where a
-    vehicle is behind (what a follower's BSM or the roadside unit's detection gives)."""
+    vehicle is behind (what a follower's BSM or the roadside unit's detection gives).
+
+    Measured on the 40 Salt Lake City intersections (3 seeds, 600 steps, peak, 100 %, neuralmoves, 95 %
+    bootstrap over intersections), ``entry_busy=60,entry_gap=20`` removes ``plan``'s extra upstream wait
+    (28.4 s per vehicle against human's 28.3 s and ``plan``'s 30.4 s) but costs 1.43 points of E [−2.08,
+    −0.87] paired with ``plan``, and E net of the upstream wait falls too (1.49 % against 1.94 %): the
+    column of gliding vehicles that crawls from the lane start then crawls further down the approach
+    instead (issue-13 note, session 15). Off by default."""
     entry_gap: float = 30.0
     """Gap (m, front of the follower to the rear of the vehicle) under which ``entry_busy`` applies."""
     creep_close: float = 3.0
