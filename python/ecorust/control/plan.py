@@ -270,7 +270,9 @@ class PlanSettings:
     column of gliding vehicles that crawls from the lane start then crawls further down the approach
     instead (issue-13 note, session 15). Off by default."""
     entry_gap: float = 30.0
-    """Gap (m, front of the follower to the rear of the vehicle) under which ``entry_busy`` applies."""
+    """Gap (m) under which ``entry_busy`` applies: SUMO's ``getFollower`` gap, the follower's front to the
+    vehicle's rear less the follower's minGap (a follower closer than its minGap, a negative gap, does not
+    count)."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
