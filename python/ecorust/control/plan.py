@@ -434,27 +434,28 @@ class PlanController(Controller):
             keys, rows, np.ascontiguousarray(speed), np.ascontiguousarray(limit),
             np.ascontiguousarray(table, dtype=np.int64), _windows(o),
         )
-        if self.settings.entry_busy > 0:
-            accel = self._entry_busy(state, vehicle_ids, where, rows, speed, limit, np.asarray(accel, dtype=np.float64))
-        if self.settings.entry_free > 0:
-            at_entry = (where >= 0) & (rows >= 0)
-            position = np.where(at_entry, state.position_m[np.maximum(where, 0)], np.inf)
-            accel = self._no_slower_than_free(accel, position < self.settings.entry_free, speed, limit)
+        if self.settings.entry_busy > 0 or self.settings.entry_free > 0:
+            # Distance from its lane start of each observed vehicle on an approach (inf elsewhere).
+            position = np.where((where >= 0) & (rows >= 0), state.position_m[np.maximum(where, 0)], np.inf)
+            if self.settings.entry_busy > 0:
+                accel = self._entry_busy(vehicle_ids, position, speed, limit, np.asarray(accel, dtype=np.float64))
+            if self.settings.entry_free > 0:
+                accel = self._no_slower_than_free(accel, position < self.settings.entry_free, speed, limit)
         if self.settings.pack > 0:
             accel = self._pack(state, rows_all, rows, speed, limit, np.asarray(accel, dtype=np.float64))
         if self.settings.creep_gap > 0:
             accel = self._no_creep(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
         return accel
 
-    def _entry_busy(self, state: Any, vehicle_ids: Sequence[str], where: np.ndarray, rows: np.ndarray,
-                    speed: np.ndarray, limit: np.ndarray, accel: np.ndarray) -> np.ndarray:
-        """Accelerations with :attr:`PlanSettings.entry_busy` applied (see there)."""
+    def _entry_busy(self, vehicle_ids: Sequence[str], position: np.ndarray, speed: np.ndarray, limit: np.ndarray,
+                    accel: np.ndarray) -> np.ndarray:
+        """Accelerations with :attr:`PlanSettings.entry_busy` applied (see there); ``position``: distance
+        from the lane start of each observed vehicle (inf off the approaches)."""
         s = self.settings
-        position = np.where((where >= 0) & (rows >= 0), state.position_m[np.maximum(where, 0)], np.inf)
         near = np.flatnonzero(position < s.entry_busy)
         if not len(near):
             return accel
-        follower = self._simulation._sumo.vehicle.getFollower
+        follower = self._simulation.follower
         busy = np.zeros(len(accel), dtype=bool)
         for j in near.tolist():
             other, gap = follower(vehicle_ids[j], s.entry_gap)

@@ -474,6 +474,13 @@ class Simulation:
             )
         return self._observed
 
+    def follower(self, vehicle_id: str, distance_m: float) -> tuple[str, float]:
+        """SUMO's follower of ``vehicle_id`` within ``distance_m`` (searched upstream across edges and
+        junctions) and its gap: the follower's front to this vehicle's rear, less the follower's minGap;
+        ``("", -1.0)`` when there is none."""
+        self._require_running()
+        return self._sumo.vehicle.getFollower(vehicle_id, distance_m)
+
     def step_arrays(self) -> StepArrays:
         """State of every vehicle on the modeled approaches now (read once per step, then cached)."""
         self._require_running()
