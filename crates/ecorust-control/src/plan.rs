@@ -194,6 +194,14 @@ pub struct PlanSettings {
     pub tube_mps: f64,
     /// Speed step (m/s) of the coarse pass of the tube.
     pub coarse_step: f64,
+    /// Price (g per second per km of distance from the stop line) that the timed DP adds to each
+    /// second of a glide, at the distance where it is spent; 0 (default): CO2 alone. It ranks the
+    /// glides that cross in the window: with it, a glide spends its slow seconds near the stop
+    /// line rather than where it entered the approach, which keeps the lane's entry moving. The
+    /// glide-vs-stop choice compares priced costs too (a stop is priced for its approach and for
+    /// its wait where it stands: little, at the front of the queue). [`Plan::co2_g`] stays the
+    /// profile's own CO2.
+    pub distance_price_g_per_s_km: f64,
 }
 
 impl Default for PlanSettings {
@@ -219,6 +227,7 @@ impl Default for PlanSettings {
             stop_penalty_g: 10.0,
             tube_mps: 0.0,
             coarse_step: 1.0,
+            distance_price_g_per_s_km: 0.0,
         }
     }
 }
@@ -246,7 +255,9 @@ impl PlanSettings {
             && self.stop_penalty_g >= 0.0
             && self.tube_mps.is_finite()
             && self.tube_mps >= 0.0
-            && self.coarse_step > 0.0;
+            && self.coarse_step > 0.0
+            && self.distance_price_g_per_s_km.is_finite()
+            && self.distance_price_g_per_s_km >= 0.0;
         if ok {
             Ok(())
         } else {
@@ -633,12 +644,17 @@ fn timed(
         }
         Some(offset[i] + b * width[i] + (k - low[i]))
     };
+    // The distance price (g/s) of the stretch into node i + 1 (0-based layer i): at its middle,
+    // (stages - i - 0.5) stages before the line.
+    let price_per_s = s.distance_price_g_per_s_km / 1000.0;
+    let price_at = |i: usize| price_per_s * (stages as f64 - i as f64 - 0.5) * ds;
     let (first_lo, first_hi) = allowed(0);
     for (b, item) in first.iter().enumerate() {
         if b < first_lo || b >= first_hi {
             continue;
         }
         if let Some((c, t)) = *item {
+            let c = c + price_at(0) * t;
             if t + remaining(1) > latest || hopeless(rest_at(0, b), c, t) {
                 continue;
             }
@@ -665,6 +681,7 @@ fn timed(
         // The last cell of the arrays takes the labels that lose (a write without a branch).
         let spare = back_to.len() - 1;
         let (layer_lo, layer_hi) = allowed(i);
+        let price = price_at(i);
         for a in 0..n {
             let row = from_offset + a * from_width;
             labels.clear();
@@ -678,7 +695,8 @@ fn timed(
             }
             let (lo, hi) = st.range[a];
             for b in lo.max(layer_lo)..hi.min(layer_hi) {
-                let (dt, co2, rest) = (st.dt[a * n + b], st.co2[a * n + b], rest_at(i, b));
+                let (dt, rest) = (st.dt[a * n + b], rest_at(i, b));
+                let co2 = st.co2[a * n + b] + price * dt;
                 let row_b = b * to_width;
                 for &(from, c, t) in &labels {
                     let t2 = t + dt;
@@ -728,7 +746,7 @@ fn timed(
     if arg == usize::MAX {
         return None;
     }
-    let (arrival, co2) = (time[arg], cost[arg]);
+    let (arrival, mut co2) = (time[arg], cost[arg]);
     let mut nodes = vec![0usize; stages];
     let mut at = arg;
     for i in (0..stages).rev() {
@@ -736,6 +754,11 @@ fn timed(
         if i > 0 {
             at = back[at] as usize;
         }
+    }
+    if price_per_s > 0.0 {
+        // The path's CO2 without the price.
+        co2 = first[nodes[0]].map_or(INF, |(c, _)| c)
+            + nodes.windows(2).map(|w| st.co2[w[0] * n + w[1]]).sum::<f64>();
     }
     Some(Path {
         nodes,
@@ -1114,7 +1137,7 @@ fn plan_with(
         // Pruning by the stop's own CO2 would drop the glides the followers' cost may favour.
         let bound = stop
             .as_ref()
-            .map(|p| p.co2_g + s.stop_penalty_g)
+            .map(|p| p.co2_g + s.stop_penalty_g + distance_price(p, s))
             .filter(|c| c.is_finite() && !with_followers);
         let lower = bound.map(|_| {
             let capped: Vec<f64> = (0..n)
@@ -1230,6 +1253,7 @@ fn plan_with(
             } else {
                 (g.co2_g, p.co2_g)
             };
+            let (own_g, own_p) = (own_g + distance_price(&g, s), own_p + distance_price(&p, s));
             Ok(if own_p + s.stop_penalty_g < own_g {
                 p
             } else {
@@ -1240,6 +1264,31 @@ fn plan_with(
         (None, Some(p)) => Ok(p),
         (None, None) => Ok(brake_plan(input, v0, s)),
     }
+}
+
+/// The distance price of a plan ([`PlanSettings::distance_price_g_per_s_km`], g): each second
+/// before the stop line times its distance from the line, at the stretch's middle, and for a
+/// stop the wait at the place where it stands.
+fn distance_price(plan: &Plan, s: &PlanSettings) -> f64 {
+    let w = s.distance_price_g_per_s_km / 1000.0;
+    if w <= 0.0 {
+        return 0.0;
+    }
+    let (d, v) = (&plan.distance_m, &plan.speed_mps);
+    let (mut price, mut time) = (0.0, 0.0);
+    for i in 1..d.len().min(v.len()) {
+        if d[i] < -1e-9 {
+            break;
+        }
+        if plan.stop_node == Some(i - 1) {
+            price += d[i - 1] * (plan.release_s - time).max(0.0);
+            time = time.max(plan.release_s);
+        }
+        let dt = 2.0 * (d[i - 1] - d[i]) / (v[i - 1] + v[i]).max(1e-9);
+        price += 0.5 * (d[i - 1] + d[i]) * dt;
+        time += dt;
+    }
+    w * price
 }
 
 /// Where the later-ending of two plans' departures ends (m, negative: past the line): the common
@@ -1799,6 +1848,62 @@ mod tests {
             .iter()
             .fold(0.0_f64, |m, v| m.max((v - 10.0).abs()));
         assert!(spread <= 1.0, "speeds {approach:?}");
+    }
+
+    /// Seconds a plan spends on the approach, weighted by its distance from the stop line
+    /// (m·s): lower when its slow part is nearer the line.
+    fn distance_seconds(plan: &Plan) -> f64 {
+        plan.distance_m
+            .windows(2)
+            .zip(plan.speed_mps.windows(2))
+            .filter(|(d, _)| d[1] >= 0.0)
+            .map(|(d, v)| {
+                let dt = 2.0 * (d[0] - d[1]) / (v[0] + v[1]).max(1e-9);
+                0.5 * (d[0] + d[1]) * dt
+            })
+            .sum()
+    }
+
+    #[test]
+    fn a_distance_price_moves_the_slow_part_of_a_glide_toward_the_line() {
+        // 250 m at the limit with the green 45 s away and stopping not allowed: the glide must
+        // lose about 27 s. Priced, it spends its slow seconds nearer the line, crosses in the same
+        // window, and its own CO2 is no lower than the unpriced optimum's (up to the time bins).
+        // A price of 10 g/s per km is 2.5 g/s at the approach's start, 0 at the line.
+        let i = input(250.0, 14.0, 45.0);
+        let plain = PlanSettings {
+            allow_stop: false,
+            ..PlanSettings::default()
+        };
+        let priced = PlanSettings {
+            distance_price_g_per_s_km: 10.0,
+            ..plain.clone()
+        };
+        let a = plan_vehicle(&i, &[table()], &plain).unwrap_or_else(|_| unreachable!());
+        let b = plan_vehicle(&i, &[table()], &priced).unwrap_or_else(|_| unreachable!());
+        assert_eq!((a.kind, b.kind), (PlanKind::Glide, PlanKind::Glide));
+        for p in [&a, &b] {
+            assert!(p.arrival_s >= 45.0 - 1e-6 && p.arrival_s <= 45.0 + plain.slack_s, "{}", p.arrival_s);
+        }
+        assert!(
+            distance_seconds(&b) < 0.9 * distance_seconds(&a),
+            "priced {} m·s against {} m·s: {:?} / {:?}",
+            distance_seconds(&b),
+            distance_seconds(&a),
+            b.speed_mps,
+            a.speed_mps
+        );
+        assert!(b.co2_g >= a.co2_g - 0.5, "priced {} g, plain {} g", b.co2_g, a.co2_g);
+        // The reported CO2 is the profile's own, not the priced objective.
+        let own: f64 = b
+            .distance_m
+            .windows(2)
+            .zip(b.speed_mps.windows(2))
+            .filter(|(d, _)| d[1] >= 0.0)
+            .map(|(d, v)| transition(&table(), v[0], v[1], d[0] - d[1], &priced).map_or(0.0, |x| x.0))
+            .sum();
+        assert!(own <= b.co2_g + 1e-6, "approach CO2 {own} g within the plan's {} g", b.co2_g);
+        assert!(PlanSettings { distance_price_g_per_s_km: -1.0, ..plain }.validate().is_err());
     }
 
     #[test]

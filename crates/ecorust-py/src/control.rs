@@ -553,6 +553,7 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "stop_penalty_g" => s.stop_penalty_g = value,
             "tube_mps" => s.tube_mps = value,
             "coarse_step" => s.coarse_step = value,
+            "distance_price_g_per_s_km" => s.distance_price_g_per_s_km = value,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }

@@ -273,6 +273,20 @@ class PlanSettings:
     """Gap (m) under which ``entry_busy`` applies: SUMO's ``getFollower`` gap, the follower's front to the
     vehicle's rear less the follower's minGap (a follower closer than its minGap, a negative gap, does not
     count)."""
+    distance_price: float = 0.0
+    """Price (g per second per km of distance from the stop line) that the timed DP adds to each second
+    of a glide where it is spent (0: off, the default; kernel ``distance_price_g_per_s_km``). It ranks the
+    glides that cross in the window: priced, a glide keeps its speed longer and spends its slow seconds
+    nearer the stop line, instead of coasting down from where it entered the approach, so that the
+    vehicles behind it can still enter. The glide-vs-stop choice compares priced costs too (a stop is
+    priced for its approach and for its wait where it stands); the plan's CO2 stays its own CO2.
+
+    Measured under the §3 protocol (40 Salt Lake City intersections × 5 seeds × 1,500 steps, peak, 100 %,
+    neuralmoves, 95 % bootstrap over intersections), ``distance_price=5`` removes ``plan``'s extra upstream
+    wait (72.5 s per vehicle against human's 72.0 s and ``plan``'s 75.9 s) but costs 2.84 points of E
+    [−4.45, −1.38] paired with ``plan`` (1.63 % [0.71, 2.58] against 4.47 % [2.62, 6.50]), and E net of the upstream wait falls too
+    (−1.48 points [−2.78, −0.22]): under neuralmoves the glides' gain is the coast down from where they
+    enter (issue-13 note, session 16). Off by default."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -287,7 +301,7 @@ class PlanSettings:
             "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
             "stop_penalty_g": self.stop_penalty, "tube_mps": self.tube, "coarse_step": self.coarse_step,
-            "min_stage_m": self.min_stage,
+            "min_stage_m": self.min_stage, "distance_price_g_per_s_km": self.distance_price,
         }
 
 
@@ -298,6 +312,9 @@ def parse_plan(argument: str | None) -> PlanSettings:
     if not settings.entry_busy >= 0 or not settings.entry_gap > 0:
         raise ConfigError(f"plan setting out of range in `{argument}`: entry_busy must be ≥ 0 and entry_gap > 0 "
                           f"(got entry_busy={settings.entry_busy}, entry_gap={settings.entry_gap})")
+    if not settings.distance_price >= 0 or not math.isfinite(settings.distance_price):
+        raise ConfigError(f"plan setting out of range in `{argument}`: distance_price must be a finite number ≥ 0 "
+                          f"(got distance_price={settings.distance_price})")
     if not settings.tube >= 0 or not settings.coarse_step > 0:
         raise ConfigError(f"plan setting out of range in `{argument}`: tube must be ≥ 0 and coarse_step > 0 "
                           f"(got tube={settings.tube}, coarse_step={settings.coarse_step})")

@@ -443,3 +443,49 @@ def test_plan_entry_settings_out_of_range_are_refused():
         get_controller("plan:entry_busy=-1")
     with pytest.raises(ConfigError, match="entry_gap"):
         get_controller("plan:entry_busy=50,entry_gap=0")
+
+
+def _distance_seconds(plan):
+    """Seconds a plan spends before the stop line, each weighted by its distance from it (m·s)."""
+    d, v = plan["distance_m"], plan["speed_mps"]
+    dt = 2.0 * (d[:-1] - d[1:]) / np.maximum(v[:-1] + v[1:], 1e-9)
+    return float((0.5 * (d[:-1] + d[1:]) * dt)[d[1:] >= 0].sum())
+
+
+def test_plan_distance_price_keeps_speed_and_slows_nearer_the_line(car):
+    # 250 m at the limit, the green 45 s away, stopping not allowed: the glide must lose about 27 s.
+    # Under neuralmoves the cheapest glide coasts down from the start (coasting costs about idle).
+    # Priced at 5 g/s per km of distance from the line, it keeps its speed longer and spends its
+    # slow seconds nearer the line; it still crosses in the window, and its own CO2 is not below
+    # the unpriced optimum's (up to the DP's time bins).
+    suite, model = car
+    plain = plan_single(suite, model, 250.0, 13.9, 13.9, 45.0, settings=PlanSettings(allow_stop=0.0))
+    priced = plan_single(suite, model, 250.0, 13.9, 13.9, 45.0,
+                         settings=PlanSettings(allow_stop=0.0, distance_price=5.0))
+    assert plain["kind"] == priced["kind"] == "glide"
+    assert 45.0 - 1e-6 <= priced["arrival_s"] <= 45.0 + PlanSettings().slack
+    assert _distance_seconds(priced) < 0.8 * _distance_seconds(plain), (priced["speed_mps"], plain["speed_mps"])
+    assert priced["co2_g"] >= plain["co2_g"] - 0.5
+    # 50 m into the approach it is still well above the unpriced glide's speed there.
+    at_50 = [float(np.interp(-200.0, -p["distance_m"], p["speed_mps"])) for p in (priced, plain)]
+    assert at_50[0] >= at_50[1] + 2.0, at_50
+
+
+def test_plan_distance_price_keeps_the_lane_entry_open_in_sumo():
+    # The junction of the busy-entry test (700 veh/h on one 150-m lane): under `plan` the glides that
+    # coast down from the lane start hold up the platoons the upstream ghost discharges, and the
+    # vehicles that miss its green wait on the feeders. Priced by distance, the glides keep their
+    # speed near the entry, and fewer wait upstream (counted in SUMO's outputs, independent of the
+    # planner).
+    from ecorust.sumo import run
+
+    scenario = _three_legs("distance-price", 150.0, 13.9, 700.0, 300.0, 0.45, 0.35, steps=600)
+    _option_is_safe_deterministic_and_acts("plan:distance_price=5", "plan", scenario, 100)
+    wait = {spec: run(scenario, spec, seed=0, safety=False, score_emissions=False).metrics["upstream_wait_s"]
+            for spec in ("human", "plan", "plan:distance_price=5")}
+    assert wait["plan:distance_price=5"] < wait["plan"], wait
+
+
+def test_plan_distance_price_out_of_range_is_refused():
+    with pytest.raises(ConfigError, match="distance_price"):
+        get_controller("plan:distance_price=-1")
