@@ -284,9 +284,9 @@ class PlanSettings:
     Measured under the §3 protocol (40 Salt Lake City intersections × 5 seeds × 1,500 steps, peak, 100 %,
     neuralmoves, 95 % bootstrap over intersections), ``distance_price=5`` removes ``plan``'s extra upstream
     wait (72.5 s per vehicle against human's 72.0 s and ``plan``'s 75.9 s) but costs 2.84 points of E
-    [−4.45, −1.38] paired with ``plan`` (1.63 % [0.71, 2.58] against 4.47 % [2.62, 6.50]), and E net of the upstream wait falls too
-    (−1.48 points [−2.78, −0.22]): under neuralmoves the glides' gain is the coast down from where they
-    enter (issue-13 note, session 16). Off by default."""
+    [−4.45, −1.38] paired with ``plan`` (1.63 % [0.71, 2.58] against 4.47 % [2.62, 6.50]), and E net of
+    the upstream wait falls too (−1.48 points [−2.78, −0.22]): under neuralmoves the glides' gain is the
+    coast down from where they enter (issue-13 note, session 16). Off by default."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
