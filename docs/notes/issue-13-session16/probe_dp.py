@@ -1,3 +1,9 @@
+"""A first probe of `plan:distance_price` (issue 13, session 16): the two test junctions of
+`../issue-13-session15/diag_bands.py` and SLC 3 and 16 (peak), 600 steps, seed 0, 100 %, neuralmoves.
+Output: `probe_dp.txt`. Run from the repository root:
+
+    .venv/bin/python docs/notes/issue-13-session16/probe_dp.py "human;plan;plan:distance_price=5;plan:distance_price=10;plan:distance_price=20" 3 16
+"""
 import sys
 sys.path.insert(0, "docs/notes/issue-13-session15")
 from diag_bands import three_legs
