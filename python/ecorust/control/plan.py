@@ -124,8 +124,9 @@ class PlanSettings:
     """Time bin (s) of the timed DP; also the tolerance of a kept plan's window. 0.5 s gains +0.51 points
     [+0.10, +0.92] over the default on the 40 Salt Lake City intersections (protocol of ``speed_step``):
     +0.73 on the tuning half, +0.28 [−0.09, +0.66] on the held-out half. It costs 1.12× the default's CPU.
-    Not yet measured with the 5-seed × 1,500-step protocol, so the default stays 1 s (issue-13 note,
-    session 11)."""
+    Under the longer protocol (5 seeds × 1,500 steps, peak, 100 %, neuralmoves) it gave +0.53 [−0.04, +1.07]
+    before the session-12 traffic fixes and +0.14 [−0.32, +0.58] after them (E 4.62 % [2.70, 6.69] against
+    4.47 % [2.62, 6.50]), so the default stays 1 s (issue-13 note, sessions 11 and 16)."""
     slack: float = 20.0
     allow_stop: float = 1.0
     tau: float = 1.0
