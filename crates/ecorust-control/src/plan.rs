@@ -758,7 +758,10 @@ fn timed(
     if price_per_s > 0.0 {
         // The path's CO2 without the price.
         co2 = first[nodes[0]].map_or(INF, |(c, _)| c)
-            + nodes.windows(2).map(|w| st.co2[w[0] * n + w[1]]).sum::<f64>();
+            + nodes
+                .windows(2)
+                .map(|w| st.co2[w[0] * n + w[1]])
+                .sum::<f64>();
     }
     Some(Path {
         nodes,
@@ -1850,20 +1853,6 @@ mod tests {
         assert!(spread <= 1.0, "speeds {approach:?}");
     }
 
-    /// Seconds a plan spends on the approach, weighted by its distance from the stop line
-    /// (m·s): lower when its slow part is nearer the line.
-    fn distance_seconds(plan: &Plan) -> f64 {
-        plan.distance_m
-            .windows(2)
-            .zip(plan.speed_mps.windows(2))
-            .filter(|(d, _)| d[1] >= 0.0)
-            .map(|(d, v)| {
-                let dt = 2.0 * (d[0] - d[1]) / (v[0] + v[1]).max(1e-9);
-                0.5 * (d[0] + d[1]) * dt
-            })
-            .sum()
-    }
-
     #[test]
     fn a_distance_price_moves_the_slow_part_of_a_glide_toward_the_line() {
         // 250 m at the limit with the green 45 s away and stopping not allowed: the glide must
@@ -1881,9 +1870,16 @@ mod tests {
         };
         let a = plan_vehicle(&i, &[table()], &plain).unwrap_or_else(|_| unreachable!());
         let b = plan_vehicle(&i, &[table()], &priced).unwrap_or_else(|_| unreachable!());
+        // Seconds before the line weighted by their distance from it (the price of either plan
+        // at the same rate): lower when the slow part is nearer the line.
+        let distance_seconds = |p: &Plan| distance_price(p, &priced);
         assert_eq!((a.kind, b.kind), (PlanKind::Glide, PlanKind::Glide));
         for p in [&a, &b] {
-            assert!(p.arrival_s >= 45.0 - 1e-6 && p.arrival_s <= 45.0 + plain.slack_s, "{}", p.arrival_s);
+            assert!(
+                p.arrival_s >= 45.0 - 1e-6 && p.arrival_s <= 45.0 + plain.slack_s,
+                "{}",
+                p.arrival_s
+            );
         }
         assert!(
             distance_seconds(&b) < 0.9 * distance_seconds(&a),
@@ -1893,17 +1889,33 @@ mod tests {
             b.speed_mps,
             a.speed_mps
         );
-        assert!(b.co2_g >= a.co2_g - 0.5, "priced {} g, plain {} g", b.co2_g, a.co2_g);
+        assert!(
+            b.co2_g >= a.co2_g - 0.5,
+            "priced {} g, plain {} g",
+            b.co2_g,
+            a.co2_g
+        );
         // The reported CO2 is the profile's own, not the priced objective.
         let own: f64 = b
             .distance_m
             .windows(2)
             .zip(b.speed_mps.windows(2))
             .filter(|(d, _)| d[1] >= 0.0)
-            .map(|(d, v)| transition(&table(), v[0], v[1], d[0] - d[1], &priced).map_or(0.0, |x| x.0))
+            .map(|(d, v)| {
+                transition(&table(), v[0], v[1], d[0] - d[1], &priced).map_or(0.0, |x| x.0)
+            })
             .sum();
-        assert!(own <= b.co2_g + 1e-6, "approach CO2 {own} g within the plan's {} g", b.co2_g);
-        assert!(PlanSettings { distance_price_g_per_s_km: -1.0, ..plain }.validate().is_err());
+        assert!(
+            own <= b.co2_g + 1e-6,
+            "approach CO2 {own} g within the plan's {} g",
+            b.co2_g
+        );
+        assert!(PlanSettings {
+            distance_price_g_per_s_km: -1.0,
+            ..plain
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]

@@ -482,7 +482,7 @@ def test_plan_distance_price_keeps_the_lane_entry_open_in_sumo():
     scenario = _three_legs("distance-price", 150.0, 13.9, 700.0, 300.0, 0.45, 0.35, steps=600)
     _option_is_safe_deterministic_and_acts("plan:distance_price=5", "plan", scenario, 100)
     wait = {spec: run(scenario, spec, seed=0, safety=False, score_emissions=False).metrics["upstream_wait_s"]
-            for spec in ("human", "plan", "plan:distance_price=5")}
+            for spec in ("plan", "plan:distance_price=5")}
     assert wait["plan:distance_price=5"] < wait["plan"], wait
 
 
