@@ -18,7 +18,9 @@ Usage::
 ``--controllers ""`` with ``--optimum`` measures the human runs, the ceiling and the optimum only.
 ``--hour off_peak`` measures the off-peak demand (default peak). ``--no-yield`` turns off
 :attr:`ecorust.sumo.Scenario.yield_to_lane_changes` (controlled vehicles then ignore the lane changes they
-block, as in runs before 2026-12-24). ``--safety`` runs SUMO's SSM
+block, as in runs before 2026-12-24). ``--no-lift`` turns off :attr:`ecorust.sumo.Scenario.lift_accel_limit`
+(controlled vehicles then accelerate no faster than their human IDM, as in runs before session 17 of
+2026-12-24). ``--safety`` runs SUMO's SSM
 device and adds, per controller and adoption level, the mean conflicts per run, mean minimum
 TTC, mean maximum DRAC and the mean number of severe conflicts (minimum TTC < 1.5 s,
 ``ttc_severe``) per run (the ``human`` row holds the baseline's), and each one's change against
@@ -69,14 +71,16 @@ METRICS = ("vehicles_demanded", "vehicles_never_inserted", "backlog_share", "bac
 def measure_intersection(intersection: str, seeds: list[int], horizon: int, adoption: list[float], controllers: list[str],
                          idm: str | None, workers: int, suites, ceiling: bool = True,
                          optimum: bool = False, hour: str = "peak",
-                         safety: bool = False, yield_to_lane_changes: bool = True,
+                         safety: bool = False, yield_to_lane_changes: bool = True, lift_accel_limit: bool = True,
                          ) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
     base = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=1.0, horizon_steps=horizon,
-                            idm_source=idm, yield_to_lane_changes=yield_to_lane_changes)
+                            idm_source=idm, yield_to_lane_changes=yield_to_lane_changes,
+                            lift_accel_limit=lift_accel_limit)
     tasks = [(base, "human", seed) for seed in seeds]
     for level in adoption:
         scenario = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=level, horizon_steps=horizon,
-                                    idm_source=idm, yield_to_lane_changes=yield_to_lane_changes)
+                                    idm_source=idm, yield_to_lane_changes=yield_to_lane_changes,
+                                    lift_accel_limit=lift_accel_limit)
         tasks += [(scenario, controller, seed) for controller in controllers for seed in seeds]
     held = held_green_scenarios(base) if ceiling else []
     first_held = len(tasks)
@@ -393,6 +397,9 @@ def main() -> None:
     parser.add_argument("--no-yield", action="store_true",
                         help="controlled vehicles do not yield to blocked lane changes (Scenario.yield_to_lane_changes; "
                              "reproduces runs before 2026-12-24)")
+    parser.add_argument("--no-lift", action="store_true",
+                        help="controlled vehicles keep their IDM acceleration limit (Scenario.lift_accel_limit; "
+                             "reproduces runs before 2026-12-24, session 17)")
     parser.add_argument("--safety", action="store_true", help="run SUMO's SSM device (conflicts, TTC, DRAC)")
     parser.add_argument("--optimum", action="store_true",
                         help="also the per-vehicle optimum of every human run (ecorust.control.optimum) → optimum.parquet")
@@ -436,7 +443,7 @@ def main() -> None:
             intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",") if x],
             [c for c in args.controllers.split(";" if ";" in args.controllers else ",") if c], args.idm, args.workers, suites,
             ceiling=not args.no_ceiling, optimum=args.optimum, hour=args.hour, safety=args.safety,
-            yield_to_lane_changes=not args.no_yield,
+            yield_to_lane_changes=not args.no_yield, lift_accel_limit=not args.no_lift,
         )
         if optima.height:
             all_optima.append(optima)

@@ -139,7 +139,9 @@ impl RateTable {
     }
 }
 
-/// Settings of the planner (defaults documented in `ecorust.control.plan`).
+/// Settings of the planner (documented in `ecorust.control.plan`). The Python controller passes
+/// every setting; its defaults differ from these in `departure_accel` (0.5) and `exit_dp` (on)
+/// since 2026-12-24, which the kernel's own tests do not assume.
 #[derive(Clone, Debug)]
 pub struct PlanSettings {
     /// Speed grid step (m/s).
@@ -202,6 +204,10 @@ pub struct PlanSettings {
     /// its wait where it stands: little, at the front of the queue). [`Plan::co2_g`] stays the
     /// profile's own CO2.
     pub distance_price_g_per_s_km: f64,
+    /// Past the stop line (in the junction and on the exit leg), accelerate as the departure DP
+    /// of the vehicle's (rate table, speed limit) does from its current speed ([`ExitRule`])
+    /// instead of at `min((limit − v) / tau, departure_accel)`; false (default): the rule.
+    pub exit_dp: bool,
 }
 
 impl Default for PlanSettings {
@@ -228,6 +234,7 @@ impl Default for PlanSettings {
             tube_mps: 0.0,
             coarse_step: 1.0,
             distance_price_g_per_s_km: 0.0,
+            exit_dp: false,
         }
     }
 }
@@ -984,6 +991,69 @@ impl Departure {
             a = b;
         }
         (nodes, co2, time)
+    }
+}
+
+/// The acceleration of a vehicle past the stop line under [`PlanSettings::exit_dp`]: the first
+/// stage of the departure DP of its (rate table, speed limit), taken from its current speed as if
+/// the departure stretch began where it is (a receding horizon), interpolated between the two grid
+/// speeds around it. From the top grid speed on, and below it where the DP has no move, it tracks
+/// the limit at `(limit − v) / tau`. Departures are computed once per (table, limit) and kept.
+#[derive(Default)]
+pub struct ExitRule {
+    departures: std::collections::HashMap<(usize, u64), (Vec<f64>, Departure)>,
+}
+
+impl ExitRule {
+    /// Acceleration (m/s², within the planned bounds) of a vehicle at `speed` under `limit`.
+    pub fn accel(
+        &mut self,
+        tables: &[RateTable],
+        table: usize,
+        limit: f64,
+        speed: f64,
+        s: &PlanSettings,
+    ) -> Result<f64, ControlError> {
+        let toward = ((limit - speed) / s.tau_s).clamp(s.accel_min, s.accel_max);
+        if !(limit > 0.0 && limit.is_finite() && speed.is_finite()) {
+            return Err(ControlError::Data(format!(
+                "exit rule: speed limit {limit} and speed {speed} must be finite, the limit > 0"
+            )));
+        }
+        let rates = tables.get(table).ok_or_else(|| {
+            ControlError::Unknown(format!(
+                "rate table {table} does not exist ({} tables)",
+                tables.len()
+            ))
+        })?;
+        let (grid, dep) = self
+            .departures
+            .entry((table, limit.to_bits()))
+            .or_insert_with(|| {
+                let grid = speed_grid(limit, s.speed_step);
+                let dep = departure(rates, &grid, s);
+                (grid, dep)
+            });
+        let n = grid.len();
+        let v = speed.max(0.0);
+        if v >= grid[n - 1] {
+            return Ok(toward);
+        }
+        // First-stage acceleration of the DP from grid node `a`: (v_b² − v_a²) / 2Δs.
+        let first = |a: usize| -> Option<f64> {
+            let b = dep.choice[a];
+            (b != usize::MAX).then(|| (grid[b] * grid[b] - grid[a] * grid[a]) / (2.0 * dep.ds))
+        };
+        let step = grid[1] - grid[0];
+        let a = ((v / step).floor() as usize).min(n - 2);
+        let w = ((v - grid[a]) / step).clamp(0.0, 1.0);
+        let planned = match (first(a), first(a + 1)) {
+            (Some(lo), Some(hi)) => lo + w * (hi - lo),
+            (Some(lo), None) => lo,
+            (None, Some(hi)) => hi,
+            (None, None) => return Ok(toward),
+        };
+        Ok(planned.clamp(s.accel_min, s.accel_max).min(toward.max(0.0)))
     }
 }
 
@@ -1801,6 +1871,49 @@ mod tests {
             followers: Vec::new(),
             windows: Vec::new(),
         }
+    }
+
+    /// A rate table of `rate(v, a)` on the grid of [`table`].
+    fn table_of(rate: impl Fn(f64, f64) -> f64) -> RateTable {
+        let (speeds, accels) = (41, 51);
+        let values = (0..speeds)
+            .flat_map(|i| (0..accels).map(move |j| (i as f64 * 0.5, -3.0 + j as f64 * 0.1)))
+            .map(|(v, a)| rate(v, a))
+            .collect();
+        RateTable::new(0.5, -3.0, 0.1, speeds, accels, values).unwrap_or_else(|_| unreachable!())
+    }
+
+    #[test]
+    fn the_exit_rule_departs_as_the_rates_price_acceleration() -> Result<(), ControlError> {
+        let s = PlanSettings::default();
+        // Only time costs (a flat 1 g/s): the fastest departure, at the planned bound less the
+        // 1-m/s grid (from rest over the 9.8-m first stage, 6 m/s: 36 / 19.6 = 1.84 m/s²).
+        let flat = [table_of(|_, _| 1.0)];
+        let mut rule = ExitRule::default();
+        let fast = rule.accel(&flat, 0, 14.0, 0.0, &s)?;
+        assert!((fast - 36.0 / 19.6).abs() < 1e-9, "{fast}");
+        // Acceleration above 0.8 m/s² costs 20 g/s more: the departure is as gentle as the
+        // stretch allows (it reaches the limit at its end, 1 m/s² on average).
+        let gentle_rates = [table_of(|_, a| 1.0 + if a > 0.8 { 20.0 } else { 0.0 })];
+        let mut rule = ExitRule::default();
+        let gentle = rule.accel(&gentle_rates, 0, 14.0, 0.0, &s)?;
+        assert!(gentle > 0.0 && gentle <= 1.25, "{gentle}");
+        for v in [2.0, 5.5, 9.0] {
+            let a = rule.accel(&gentle_rates, 0, 14.0, v, &s)?;
+            let b = ExitRule::default().accel(&flat, 0, 14.0, v, &s)?;
+            // Never faster than the time-only departure; slower where the grid leaves room (at
+            // 9 m/s both take the next grid speed, 10 m/s, in the 9.8-m stage).
+            assert!(
+                a > 0.0 && a <= b + 1e-12 && (v > 6.0 || a < b),
+                "at {v} m/s: {a} against {b}"
+            );
+        }
+        // At the limit it holds it; above, it slows toward it; a table that does not exist is an error.
+        assert_eq!(rule.accel(&gentle_rates, 0, 14.0, 14.0, &s)?, 0.0);
+        assert!(rule.accel(&gentle_rates, 0, 14.0, 15.0, &s)? < 0.0);
+        assert!(rule.accel(&gentle_rates, 3, 14.0, 5.0, &s).is_err());
+        assert!(rule.accel(&gentle_rates, 0, f64::NAN, 5.0, &s).is_err());
+        Ok(())
     }
 
     #[test]

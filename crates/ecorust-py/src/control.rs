@@ -514,7 +514,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 // Planner (controller `plan`)
 
 use crate::errors::{detach, CoreError};
-use ecorust_control::plan::{arrival, plan_all, plan_holds, Ahead, Plan, PlanInput, PlanKind, PlanSettings, QueueSettings, RateTable};
+use ecorust_control::plan::{arrival, plan_all, plan_holds, ExitRule, Ahead, Plan, PlanInput, PlanKind, PlanSettings, QueueSettings, RateTable};
 use std::collections::HashMap;
 
 /// A plan as Python sees it: `(kind, distances (m), speeds (m/s), arrival (s), CO2 (g))`.
@@ -554,6 +554,7 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "tube_mps" => s.tube_mps = value,
             "coarse_step" => s.coarse_step = value,
             "distance_price_g_per_s_km" => s.distance_price_g_per_s_km = value,
+            "exit_dp" => s.exit_dp = value != 0.0,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }
@@ -573,6 +574,8 @@ struct Planner {
     plans: HashMap<i64, (Plan, f64, PlanInput)>,
     /// Plans made since construction (diagnostics).
     planned: u64,
+    /// Departures of the exit rule (`exit_dp`), per (rate table, speed limit).
+    exit: ExitRule,
 }
 
 #[pymethods]
@@ -615,7 +618,7 @@ impl Planner {
         if !(replan_s >= 0.0 && replan_s.is_finite()) {
             return Err(CoreError::from(ecorust_control::ControlError::Config(format!("replan_s must be ≥ 0, got {replan_s}"))).into());
         }
-        Ok(Self { tables: built, settings: s, queue: q, replan_s, plans: HashMap::new(), planned: 0 })
+        Ok(Self { tables: built, settings: s, queue: q, replan_s, plans: HashMap::new(), planned: 0, exit: ExitRule::default() })
     }
 
     /// Accelerations of the controlled vehicles at time `now_s`, and the kind of their plans
@@ -664,11 +667,12 @@ impl Planner {
             .map(|i| (0..3).map(|k| (w[[i, k, 0]], w[[i, k, 1]])).filter(|(a, b)| a.is_finite() && b.is_finite() && b > a).collect())
             .collect();
         let mut plans = std::mem::take(&mut self.plans);
+        let mut exit = std::mem::take(&mut self.exit);
         let tables = &self.tables;
         let settings = &self.settings;
         let queue = &self.queue;
         let replan_s = self.replan_s;
-        let (accel, kinds, made, kept) = detach(py, move || -> Result<_, CoreError> {
+        let (accel, kinds, made, kept, exit_kept) = detach(py, move || -> Result<_, CoreError> {
             let lanes = lane_key.len();
             for (i, &r) in rows.iter().enumerate() {
                 if r >= lanes as i64 {
@@ -752,7 +756,11 @@ impl Planner {
             let mut kinds = vec![-1i64; n];
             for i in 0..n {
                 if rows[i] < 0 {
-                    accel[i] = ((limit[i] - speed[i]) / settings.tau_s).clamp(settings.accel_min, settings.departure_accel.max(0.1));
+                    accel[i] = if settings.exit_dp {
+                        exit.accel(tables, table[i] as usize, limit[i], speed[i], settings)?
+                    } else {
+                        ((limit[i] - speed[i]) / settings.tau_s).clamp(settings.accel_min, settings.departure_accel.max(0.1))
+                    };
                     continue;
                 }
                 if let Some((plan, at, _)) = plans.get(&keys[i]) {
@@ -774,9 +782,10 @@ impl Planner {
             // Forget the vehicles that are no longer controlled.
             let live: std::collections::HashSet<i64> = keys.iter().copied().collect();
             plans.retain(|key, _| live.contains(key));
-            Ok((accel, kinds, made, plans))
+            Ok((accel, kinds, made, plans, exit))
         })?;
         self.plans = kept;
+        self.exit = exit_kept;
         self.planned += made as u64;
         Ok((accel.into_pyarray(py), kinds.into_pyarray(py)))
     }

@@ -37,7 +37,9 @@ human drivers, peak): see :data:`QUEUE`.
 Commands go through :class:`ecorust.sumo.Simulation`'s ordinary control path (``setSpeed`` to
 ``v + a·dt`` with speed mode 25: SUMO's safe speed, right of way and red-light checks stay on),
 so a plan can never cause a collision or a red-light violation; SUMO brakes a vehicle whose plan
-would. Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
+would. While commanded, a vehicle's IDM ``accel`` is raised to the controller's bound
+(:attr:`ecorust.sumo.Scenario.lift_accel_limit`, default since session 17): before, SUMO's IDM safe speed
+kept every controlled vehicle at or below the human drivers' 0.745 m/s², whatever the plan said. Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
 (default 2 s = 4 steps of 0.5 s; staggered, as vehicles enter at different times) and follows
 its plan in between (planned speed at its current distance plus a correction with time constant
 1 s). Its inputs are recomputed then, and the plan is kept (up to :attr:`PlanSettings.hold`,
@@ -132,7 +134,12 @@ class PlanSettings:
     tau: float = 1.0
     accel_max: float = ACCEL_BOUNDS_MPS2[1]
     accel_min: float = -2.5
-    departure_accel: float = 1.0
+    departure_accel: float = 0.5
+    """Sets the departure stretch past the stop line: long enough to reach the speed limit from rest at this
+    acceleration (m/s²; kernel ``departure_accel``), so the DP may depart as gently as this and no more
+    gently; with ``exit_dp=0`` it also caps the acceleration past the line. Default 0.5 since session 17
+    (before: 1.0, which kept the departure DP from the gentle accelerations that ``study`` prices near idle;
+    see ``exit_dp``)."""
     hold: float = 6.0
     """Longest time (s) a plan is kept while its inputs hold (window, release and stop place
     within 1 s / 1 m, speed within one grid step of the plan); 0 re-plans every ``replan`` s."""
@@ -288,6 +295,26 @@ class PlanSettings:
     [−4.45, −1.38] paired with ``plan`` (1.63 % [0.71, 2.58] against 4.47 % [2.62, 6.50]), and E net of
     the upstream wait falls too (−1.48 points [−2.78, −0.22]): under neuralmoves the glides' gain is the
     coast down from where they enter (issue-13 note, session 16). Off by default."""
+    exit_dp: float = 1.0
+    """1 (the default since session 17): past the stop line (in the junction and on the exit leg) a
+    controlled vehicle accelerates as the departure DP of its rate table and speed limit does from its
+    current speed (kernel ``exit_dp``: the DP's first stage, as if the departure stretch began where the
+    vehicle is, interpolated between grid speeds), so the departure is priced with the suite's rates as the
+    approach is. 0: the rule ``min((limit − speed) / tau, departure_accel)`` of runs before.
+
+    On the 40 Salt Lake City intersections (2 seeds, 600 steps, peak, 100 %, 95 % bootstrap over
+    intersections), with the controlled vehicles' IDM acceleration limit lifted
+    (:attr:`ecorust.sumo.Scenario.lift_accel_limit`), ``exit_dp=1,departure_accel=0.5`` gives +0.76 points
+    [+0.30, +1.28] of E under neuralmoves over the rule with ``departure_accel=1`` (6.23 % [4.48, 8.09]
+    against 5.47 %). Planned against ``study`` (``suite=study``) and scored with it, E is 15.29 % [13.24,
+    17.31] against −0.12 % with the rule: ``study`` prices accelerations up to about 0.75 m/s² near idle
+    (a 2015 gasoline car at 8 m/s: 0.79 g/s) and 1 m/s² at four times that (3.40 g/s), and the rule
+    accelerated at 1 m/s² (issue-13 note, session 17)."""
+    exit_accel: float = 0.0
+    """Acceleration cap (m/s²) of a controlled vehicle past the stop line, in the junction and on the exit
+    leg (0, the default: the kernel's rule, ``departure_accel``, or ``exit_dp``): it accelerates toward the
+    speed limit at ``min((limit − speed) / tau, exit_accel)``. Applied after the kernel, so it overrides
+    ``exit_dp``."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -303,6 +330,7 @@ class PlanSettings:
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
             "stop_penalty_g": self.stop_penalty, "tube_mps": self.tube, "coarse_step": self.coarse_step,
             "min_stage_m": self.min_stage, "distance_price_g_per_s_km": self.distance_price,
+            "exit_dp": float(self.exit_dp != 0),
         }
 
 
@@ -452,6 +480,10 @@ class PlanController(Controller):
             keys, rows, np.ascontiguousarray(speed), np.ascontiguousarray(limit),
             np.ascontiguousarray(table, dtype=np.int64), _windows(o),
         )
+        if self.settings.exit_accel > 0:
+            s = self.settings
+            off = rows < 0
+            accel = np.where(off, np.clip((limit - speed) / s.tau, s.accel_min, s.exit_accel), accel)
         if self.settings.entry_busy > 0 or self.settings.entry_free > 0:
             # Distance from its lane start of each observed vehicle on an approach (inf elsewhere).
             position = np.where((where >= 0) & (rows >= 0), state.position_m[np.maximum(where, 0)], np.inf)

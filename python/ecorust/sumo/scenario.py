@@ -98,6 +98,13 @@ class Scenario:
         to them as to a human driver; a set speed would ignore it. Off reproduces runs before
         2026-12-24, in which a queue of controlled vehicles could lock a vehicle out of its turn
         lane for the rest of the run (issue-13 note, session 12).
+    lift_accel_limit
+        While a controller commands a vehicle, its SUMO ``accel`` is raised to the controller's bound
+        (:attr:`Simulation.accel_bounds_mps2`, 2 m/s²), and restored when SUMO drives it again. SUMO's safe
+        speed, which stays on, is the car-following model's next speed, and under IDM that never
+        accelerates faster than the type's ``accel`` (0.745 m/s² for the calibrated cars): without the lift a
+        commanded acceleration above it is not executed. Off reproduces runs before 2026-12-24, in which
+        controlled vehicles accelerated no faster than the human IDM (issue-13 note, session 17).
     """
 
     key: str
@@ -115,6 +122,7 @@ class Scenario:
     idm_source: str | None = None
     context: Mapping[str, Any] = field(default_factory=dict)
     yield_to_lane_changes: bool = True
+    lift_accel_limit: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.penetration <= 1.0:

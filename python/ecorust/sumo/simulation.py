@@ -66,7 +66,9 @@ _LCA_LEFT, _LCA_RIGHT = 2, 4
 #: LC2013 state bits: a wish the route needs; blocked by the follower on the left / right lane.
 _LCA_STRATEGIC, _LCA_BLOCKED_BY_LEFT_FOLLOWER, _LCA_BLOCKED_BY_RIGHT_FOLLOWER = 8, 1 << 10, 1 << 12
 #: Speed mode of controlled vehicles: safe speed, right of way and red lights stay on; the
-#: vehicle type's own accel/decel limits are off so the controller's comfort bounds apply.
+#: vehicle type's own accel/decel limits are off so the controller's comfort bounds apply. Under
+#: IDM the safe speed itself accelerates no faster than the type's ``accel``, which
+#: :attr:`Scenario.lift_accel_limit` raises while a vehicle is commanded.
 _CONTROLLED_SPEED_MODE = 0b11001
 _ACTIVE: list[Simulation] = []
 
@@ -328,6 +330,9 @@ class Simulation:
         self._step = 0
         self.sumo_cpu_s = 0.0
         self._speed_set: set[str] = set()
+        # Vehicle type ``accel`` (m/s²) of each commanded vehicle whose limit was lifted
+        # (:attr:`Scenario.lift_accel_limit`), restored when it is released.
+        self._own_accel: dict[str, float] = {}
         self._last: list[str] | None = None
         self._timer = self._read_timer(libsumo)
         if self.controller.sumo_device == "glosa" and not getattr(self.controller, "ghosts", False):
@@ -584,6 +589,7 @@ class Simulation:
                 if vehicle_id in speed_set:
                     vehicle.setSpeed(vehicle_id, -1.0)
                     vehicle.setSpeedMode(vehicle_id, 31)
+                    self._restore_accel(vehicle_id)
                     speed_set.discard(vehicle_id)
         # Per vehicle the speed mode is set before its speed; the order across vehicles does not
         # matter (each call changes only its own vehicle).
@@ -592,6 +598,16 @@ class Simulation:
             set_speed_mode = vehicle.setSpeedMode
             for vehicle_id in new:
                 set_speed_mode(vehicle_id, _CONTROLLED_SPEED_MODE)
+            if self.scenario.lift_accel_limit:
+                # SUMO's safe speed (speed-mode bit 0) is the car-following model's next speed; under
+                # IDM that never accelerates faster than the type's ``accel`` (0.745 m/s² for the
+                # calibrated cars), so a commanded acceleration above it would not be executed.
+                own, set_accel = self._own_accel, vehicle.setAccel
+                for vehicle_id in new:
+                    accel = vehicle.getAccel(vehicle_id)
+                    if accel < high:
+                        own[vehicle_id] = accel
+                        set_accel(vehicle_id, high)
             speed_set.update(new)
         for _ in map(self._set_speed, commanded, targets):
             pass
@@ -617,9 +633,16 @@ class Simulation:
             try:
                 vehicle.setSpeed(vehicle_id, -1.0)
                 vehicle.setSpeedMode(vehicle_id, 31)
+                self._restore_accel(vehicle_id)
             except self._sumo.TraCIException:
-                pass  # arrived
+                self._own_accel.pop(vehicle_id, None)  # arrived
             self._speed_set.discard(vehicle_id)
+
+    def _restore_accel(self, vehicle_id: str) -> None:
+        """Give a released vehicle its own type ``accel`` back (where it was lifted)."""
+        accel = self._own_accel.pop(vehicle_id, None)
+        if accel is not None:
+            self._sumo.vehicle.setAccel(vehicle_id, accel)
 
     def step(self, accelerations: np.ndarray | Mapping[str, float] | None = None) -> None:
         """Apply accelerations (m/s²) to the vehicles of the last :meth:`observations` and advance one step.

@@ -40,13 +40,20 @@ def test_profile_co2_integrates_a_flat_table_and_idles_a_stop():
 
 
 def test_a_steady_human_is_already_optimal_and_a_wasteful_one_is_not():
-    steady = per_vehicle_optimum(_recorded(lambda t: 10.0)).row(0, named=True)
+    from ecorust.control.plan import PlanSettings
+
+    # The known answer is about the approach: with the 1-m/s² departure stretch (112 m to 15 m/s) the
+    # recorded 1.5-m/s² departure is about as cheap as the DP's. (On the default 0.5-m/s² stretch,
+    # 225 m, the DP also departs 2 % cheaper than the recorded departure: 114.4 against 116.7 g.)
+    settings = PlanSettings(departure_accel=1.0)
+    steady = per_vehicle_optimum(_recorded(lambda t: 10.0), settings=settings).row(0, named=True)
     # Constant speed to a crossing at that speed is the minimum on a convex rate surface: the DP
     # (1 m/s, 20 stages) gets within 1 % of it, never far above.
     assert steady["kind"] == "glide"
     assert steady["optimum_g"] == pytest.approx(steady["human_g"], rel=0.01)
     # Same crossing time, ±5 m/s speed oscillation every 20 s: the optimum drives it steadily.
-    wasteful = per_vehicle_optimum(_recorded(lambda t: 10 + 5 * math.sin(2 * math.pi * t / 20))).row(0, named=True)
+    wasteful = per_vehicle_optimum(_recorded(lambda t: 10 + 5 * math.sin(2 * math.pi * t / 20)),
+                                   settings=settings).row(0, named=True)
     assert wasteful["optimum_g"] < 0.8 * wasteful["human_g"]
     assert wasteful["crossing_s"] == pytest.approx(steady["crossing_s"], abs=1.0)
     summary = optimum_summary(per_vehicle_optimum(_recorded(lambda t: 10 + 5 * math.sin(2 * math.pi * t / 20))))

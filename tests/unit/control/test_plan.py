@@ -405,13 +405,15 @@ def test_glosa_speed_factor_bounds_the_speed_in_sumo():
 
 
 def test_plan_packing_stores_more_vehicles_on_an_oversaturated_approach():
-    # A and C get 900 veh/h on one lane at a 0.4 green share (capacity about 500 veh/h): the queue
-    # reaches back to the lane start every red. With `pack` the controlled vehicles of a lane whose
+    # A and C get 1,200 veh/h on one lane at a 0.3 green share (capacity about 500 veh/h): the queue
+    # reaches back to the lane start every red. (At 900 veh/h and 0.4, the setting before controlled
+    # vehicles could accelerate faster than the human IDM, the queue now discharges fast enough that
+    # packing no longer stores more.) With `pack` the controlled vehicles of a lane whose
     # rear stands at its entry close up behind their leaders, so the approach holds more vehicles
     # than under `plan` and fewer wait upstream (independent of the planner: counted in SUMO).
     from ecorust.sumo import run
 
-    scenario = _three_legs("pack-test", 150.0, 13.9, 900.0, 200.0, 0.4, 0.4, steps=800)
+    scenario = _three_legs("pack-test", 150.0, 13.9, 1200.0, 200.0, 0.3, 0.4, steps=800)
     _option_is_safe_deterministic_and_acts("plan:pack=30,pack_mps=2", "plan", scenario, 100)
     stored, wait = {}, {}
     for spec in ("plan", "plan:pack=30,pack_mps=2"):
@@ -489,3 +491,48 @@ def test_plan_distance_price_keeps_the_lane_entry_open_in_sumo():
 def test_plan_distance_price_out_of_range_is_refused():
     with pytest.raises(ConfigError, match="distance_price"):
         get_controller("plan:distance_price=-1")
+
+
+def _exit_co2_per_vehicle(result, suite_name):
+    """CO2 (g per vehicle) on the exit legs, scored with ``suite_name``'s rates from the recorded
+    trajectories (the scoring path, not the planner's tables)."""
+    from ecorust.emissions import load_suite
+
+    suite = load_suite(suite_name)
+    rows = result.trajectories.filter(pl.col("segment") == "exit")
+    models = suite.model_index(rows["vehicle_class"], rows["fuel"], rows["model_year"])
+    rates = suite.rate_g_per_s(rows["speed"].to_numpy(), rows["accel"].to_numpy(), rows["grade"].to_numpy(), models,
+                               20.0, 50.0)
+    return float(rates.sum()) * 0.5 / rows["vehicle_id"].n_unique()
+
+
+def test_plan_exit_dp_departs_as_the_suite_prices_it_in_sumo():
+    # Past the stop line the rule accelerates at up to 1 m/s²; `study` prices accelerations up to about
+    # 0.75 m/s² near idle and 1 m/s² at about four times that (a 2015 gasoline car at 8 m/s: 0.79 against
+    # 3.40 g/s). With `exit_dp` the departure DP on the `study` rates (its stretch long enough for
+    # 0.5 m/s²) departs more gently, and the exit legs cost less CO2 under `study`.
+    from ecorust.sumo import run
+
+    scenario = _scenario(steps=400)
+    dp = "plan:suite=study,departure_accel=0.5,exit_dp=1"
+    _option_is_safe_deterministic_and_acts(dp, "plan:suite=study,departure_accel=0.5,exit_dp=0", scenario, 100)
+    exit_rule, exit_dp = (run(scenario, spec, seed=0, safety=False, score_emissions=False)
+                          for spec in ("plan:suite=study,departure_accel=1,exit_dp=0", dp))
+    assert _exit_co2_per_vehicle(exit_dp, "study") < 0.9 * _exit_co2_per_vehicle(exit_rule, "study")
+
+
+def test_plan_exit_accel_caps_the_acceleration_past_the_line():
+    # Past the stop line the controlled vehicles accelerate no faster than `exit_accel` (SUMO's own
+    # trajectories; with the lifted IDM limit the default departs faster than that). A row's
+    # acceleration is that of the step that led to it, so each vehicle's first row past the line still
+    # shows its last command on the approach: left out.
+    from ecorust.sumo import run
+
+    scenario = _scenario(steps=400)
+    past = {}
+    for spec in ("plan", "plan:exit_accel=0.5"):
+        rows = (run(scenario, spec, seed=0, safety=False, score_emissions=False).trajectories
+                .filter(pl.col("segment").is_in(["junction", "exit"]) & pl.col("controlled")).sort("vehicle_id", "t")
+                .filter(pl.col("t").rank("ordinal").over("vehicle_id") > 1))
+        past[spec] = float(rows["accel"].max())
+    assert past["plan:exit_accel=0.5"] <= 0.5 + 1e-6 < past["plan"], past

@@ -26,10 +26,14 @@ def _left_turners_of_a(result) -> tuple[int, int]:
 
 
 def test_controlled_queue_lets_a_blocked_lane_change_in():
-    scenario = dataset_scenario("salt-lake-city", "21", hour="peak", penetration=1.0, horizon_steps=600)
+    # The lock was found with controlled vehicles that accelerated no faster than the human IDM (before
+    # `Scenario.lift_accel_limit`); their queue discharges slowly enough to keep it locked.
+    scenario = dataset_scenario("salt-lake-city", "21", hour="peak", penetration=1.0, horizon_steps=600,
+                                lift_accel_limit=False)
     human = run(scenario, "human", 0, safety=False, score_emissions=False)
     yielding = run(scenario, "plan", 0, safety=False, score_emissions=False)
     locked = run(replace(scenario, yield_to_lane_changes=False), "plan", 0, safety=False, score_emissions=False)
+    lifted = run(replace(scenario, lift_accel_limit=True), "plan", 0, safety=False, score_emissions=False)
     seen_h, exited_h = _left_turners_of_a(human)
     seen_y, exited_y = _left_turners_of_a(yielding)
     seen_l, exited_l = _left_turners_of_a(locked)
@@ -39,6 +43,9 @@ def test_controlled_queue_lets_a_blocked_lane_change_in():
     assert exited_h >= seen_h - 1
     assert exited_y >= seen_y - 1, (exited_y, seen_y)
     assert exited_l <= seen_l // 2, (exited_l, seen_l)
+    # With the default lift the rule still lets them in.
+    seen_f, exited_f = _left_turners_of_a(lifted)
+    assert seen_f >= 5 and exited_f >= seen_f - 1, (exited_f, seen_f)
     # The rule only acts where a lane change is blocked: same seed, same run.
     again = run(scenario, "plan", 0, safety=False, score_emissions=False)
     assert again.trajectories.equals(yielding.trajectories)

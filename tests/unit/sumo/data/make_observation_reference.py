@@ -29,11 +29,12 @@ def reference_scenarios() -> dict[str, Scenario]:
         Leg("C", 2, 3, 150.0, 16.7, slope=-0.02, inflow_vph_per_lane=300.0, signal_time_ratio=0.5),
     )
     return {
-        # Recorded with the literature IDM drivers (the default before the calibrated posterior).
+        # Recorded with the literature IDM drivers (the default before the calibrated posterior), and
+        # before commanded vehicles had their IDM acceleration limit lifted (the numpy path never lifts it).
         "four_way": Scenario("ref-4way", four, default_plan(four), penetration=0.6, warmup_steps=0, horizon_steps=STEPS,
-                             idm_source="literature"),
+                             idm_source="literature", lift_accel_limit=False),
         "three_way": Scenario("ref-3way", three, default_plan(three), penetration=1.0, warmup_steps=0, horizon_steps=STEPS,
-                              idm_source="literature"),
+                              idm_source="literature", lift_accel_limit=False),
     }
 
 
