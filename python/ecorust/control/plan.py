@@ -39,7 +39,12 @@ Commands go through :class:`ecorust.sumo.Simulation`'s ordinary control path (``
 so a plan can never cause a collision or a red-light violation; SUMO brakes a vehicle whose plan
 would. While commanded, a vehicle's IDM ``accel`` is raised to the controller's bound
 (:attr:`ecorust.sumo.Scenario.lift_accel_limit`, default since session 17): before, SUMO's IDM safe speed
-kept every controlled vehicle at or below the human drivers' 0.745 m/s², whatever the plan said. Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
+kept every controlled vehicle at or below the human drivers' 0.745 m/s², whatever the plan said. With the
+lift and the session-17 defaults (``exit_dp=1``, ``departure_accel=0.5``), the §3 protocol (40 Salt Lake City
+intersections × 5 seeds × 1,500 steps, peak, 100 %, 95 % bootstrap over intersections) gives 14.78 % [12.88,
+16.77] under neuralmoves (throughput +14.6 %, upstream wait 65.7 s per vehicle against human's 72.0 s), and
+``plan:suite=study`` 21.32 % [18.79, 23.93] under ``study``; the figures below predate the lift (issue-13
+note, session 17). Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
 (default 2 s = 4 steps of 0.5 s; staggered, as vehicles enter at different times) and follows
 its plan in between (planned speed at its current distance plus a correction with time constant
 1 s). Its inputs are recomputed then, and the plan is kept (up to :attr:`PlanSettings.hold`,
