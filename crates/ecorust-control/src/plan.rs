@@ -208,6 +208,9 @@ pub struct PlanSettings {
     /// of the vehicle's (rate table, speed limit) does from its current speed ([`ExitRule`])
     /// instead of at `min((limit − v) / tau, departure_accel)`; false (default): the rule.
     pub exit_dp: bool,
+    /// Acceleration cap (m/s²) past the stop line: when > 0, a vehicle there accelerates toward the
+    /// limit at `min((limit − v) / tau, exit_accel)`, whatever `exit_dp` says; 0 (default): off.
+    pub exit_accel: f64,
 }
 
 impl Default for PlanSettings {
@@ -235,6 +238,7 @@ impl Default for PlanSettings {
             coarse_step: 1.0,
             distance_price_g_per_s_km: 0.0,
             exit_dp: false,
+            exit_accel: 0.0,
         }
     }
 }
@@ -249,6 +253,8 @@ impl PlanSettings {
             && self.accel_max > 0.0
             && self.departure_stages >= 1
             && self.departure_accel > 0.0
+            && self.exit_accel.is_finite()
+            && self.exit_accel >= 0.0
             && self.time_value_g_per_s.is_finite()
             && self.time_value_g_per_s >= 0.0
             && self.tau_s > 0.0
@@ -1005,6 +1011,28 @@ pub struct ExitRule {
 }
 
 impl ExitRule {
+    /// Acceleration (m/s²) of a controlled vehicle past the stop line at `speed` under `limit`:
+    /// with [`PlanSettings::exit_accel`] > 0, `min((limit − v) / tau, exit_accel)`; else with
+    /// [`PlanSettings::exit_dp`], [`ExitRule::accel`]; else `min((limit − v) / tau,
+    /// departure_accel)` (at least 0.1 m/s² of it). Never below `accel_min`.
+    pub fn command(
+        &mut self,
+        tables: &[RateTable],
+        table: usize,
+        limit: f64,
+        speed: f64,
+        s: &PlanSettings,
+    ) -> Result<f64, ControlError> {
+        let toward = (limit - speed) / s.tau_s;
+        if s.exit_accel > 0.0 {
+            Ok(toward.clamp(s.accel_min, s.exit_accel))
+        } else if s.exit_dp {
+            self.accel(tables, table, limit, speed, s)
+        } else {
+            Ok(toward.clamp(s.accel_min, s.departure_accel.max(0.1)))
+        }
+    }
+
     /// Acceleration (m/s², within the planned bounds) of a vehicle at `speed` under `limit`.
     pub fn accel(
         &mut self,
@@ -1913,6 +1941,44 @@ mod tests {
         assert!(rule.accel(&gentle_rates, 0, 14.0, 15.0, &s)? < 0.0);
         assert!(rule.accel(&gentle_rates, 3, 14.0, 5.0, &s).is_err());
         assert!(rule.accel(&gentle_rates, 0, f64::NAN, 5.0, &s).is_err());
+        Ok(())
+    }
+
+    #[test]
+    fn the_past_the_line_command_takes_the_cap_then_the_dp_then_the_rule(
+    ) -> Result<(), ControlError> {
+        let flat = [table_of(|_, _| 1.0)];
+        let mut rule = ExitRule::default();
+        // The rule: toward the limit at (limit − v) / tau, at most departure_accel (1 m/s²).
+        let s = PlanSettings::default();
+        assert_eq!(rule.command(&flat, 0, 14.0, 0.0, &s)?, 1.0);
+        assert!((rule.command(&flat, 0, 14.0, 13.5, &s)? - 0.5).abs() < 1e-12);
+        assert_eq!(rule.command(&flat, 0, 14.0, 30.0, &s)?, s.accel_min);
+        // exit_dp: the departure DP's first stage (the known answer of the test above).
+        let dp = PlanSettings {
+            exit_dp: true,
+            ..s.clone()
+        };
+        assert!((rule.command(&flat, 0, 14.0, 0.0, &dp)? - 36.0 / 19.6).abs() < 1e-9);
+        // The cap overrides both.
+        let capped = PlanSettings {
+            exit_accel: 0.75,
+            ..dp.clone()
+        };
+        assert_eq!(rule.command(&flat, 0, 14.0, 0.0, &capped)?, 0.75);
+        assert!((rule.command(&flat, 0, 14.0, 13.5, &capped)? - 0.5).abs() < 1e-12);
+        assert!(PlanSettings {
+            exit_accel: -1.0,
+            ..s.clone()
+        }
+        .validate()
+        .is_err());
+        assert!(PlanSettings {
+            exit_accel: f64::INFINITY,
+            ..s
+        }
+        .validate()
+        .is_err());
         Ok(())
     }
 

@@ -555,6 +555,7 @@ fn plan_settings(settings: &HashMap<String, f64>) -> PyResult<PlanSettings> {
             "coarse_step" => s.coarse_step = value,
             "distance_price_g_per_s_km" => s.distance_price_g_per_s_km = value,
             "exit_dp" => s.exit_dp = value != 0.0,
+            "exit_accel" => s.exit_accel = value,
             _ => return Err(config_error(format!("unknown plan setting `{name}`"))),
         }
     }
@@ -756,11 +757,7 @@ impl Planner {
             let mut kinds = vec![-1i64; n];
             for i in 0..n {
                 if rows[i] < 0 {
-                    accel[i] = if settings.exit_dp {
-                        exit.accel(tables, table[i] as usize, limit[i], speed[i], settings)?
-                    } else {
-                        ((limit[i] - speed[i]) / settings.tau_s).clamp(settings.accel_min, settings.departure_accel.max(0.1))
-                    };
+                    accel[i] = exit.command(tables, table[i] as usize, limit[i], speed[i], settings)?;
                     continue;
                 }
                 if let Some((plan, at, _)) = plans.get(&keys[i]) {

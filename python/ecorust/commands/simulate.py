@@ -19,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--dataset", required=True, help="embedded dataset name, IntersectionZoo city folder or approach table")
     parser.add_argument("--intersection", required=True, help="intersection_id to simulate")
-    parser.add_argument("--controller", default="human", help="human, glosa, anticipate[:SETTINGS], random[:SEED], policy:PATH, policy:auto (default human)")
+    parser.add_argument("--controller", default="human", help="human, glosa[:SETTINGS], plan[:SETTINGS], brisk[:accel=A], anticipate[:SETTINGS], random[:SEED], policy:PATH, policy:auto (default human)")
     parser.add_argument("--penetration", type=float, default=0.0, help="share of eco-driving vehicles, 0–1 (default 0)")
     parser.add_argument("--hour", default="peak", help="peak (8.4%% of AADT), offpeak (5.5%%) or a share (default peak)")
     parser.add_argument("--seeds", type=int, default=5, help="number of seeds 0..N-1 (default 5)")

@@ -21,6 +21,11 @@ Built-in controllers (``get_controller(name)``):
     (benchmarks, tests).
 ``constant:ACCEL``
     The same acceleration for every controlled vehicle (tests).
+``brisk[:accel=A]``
+    No planning: the eco-driving vehicles drive SUMO's IDM, with the IDM's maximum acceleration
+    raised to ``A`` m/s² (default 2, the comfort bound) while they are on the modeled approaches,
+    where the other controllers command them. The capacity baseline of ``plan``: what
+    accelerating as hard as a controlled vehicle may, without any anticipation, does.
 
 ``plan[:SETTINGS]``
     Model-based eco-approach planning against the scoring suite's rates
@@ -56,6 +61,7 @@ __all__ = [
     "GlosaController",
     "RandomController",
     "ConstantController",
+    "BriskController",
     "register_controller",
     "parse_settings_spec",
     "get_controller",
@@ -86,12 +92,18 @@ class Controller:
         A SUMO device to give the eco-driving vehicles (``"glosa"``) or ``None``.
     controls_vehicles
         Whether eco-driving vehicles count as ``controlled`` in trajectories.
+    idm_accel_mps2
+        ``None``, or the IDM maximum acceleration (m/s²) SUMO gives each controlled vehicle
+        while it is observed (on the modeled approaches); its own is restored when it leaves
+        them (:class:`BriskController`). For controllers that leave their vehicles to SUMO
+        (``act`` returns ``NaN``) and need ``needs_observations``.
     """
 
     name = "controller"
     needs_observations = True
     sumo_device: str | None = None
     controls_vehicles = True
+    idm_accel_mps2: float | None = None
 
     def reset(self, seed: int, context: dict[str, Any] | None = None) -> None:
         """Called at the start of every simulation (seed it, read the scenario context)."""
@@ -185,6 +197,27 @@ class ConstantController(Controller):
 
     def act(self, observations: np.ndarray, vehicle_ids: Sequence[str]) -> np.ndarray:
         return np.full(len(observations), self.acceleration_mps2)
+
+
+class BriskController(Controller):
+    """IDM drivers that accelerate harder: the capacity baseline of ``plan``.
+
+    Every controlled vehicle is left to SUMO's IDM (``act`` returns ``NaN``), but while it is on
+    the modeled approaches its IDM maximum acceleration is ``accel_mps2`` (default the upper
+    comfort bound, 2 m/s²) instead of its calibrated one (0.745 m/s² for the cars); the
+    simulation restores its own when it leaves them. ``plan`` commands accelerations up to the
+    same bound (:attr:`ecorust.sumo.Scenario.lift_accel_limit`), so ``plan`` − ``brisk`` is what
+    the planning adds beyond discharging queues faster.
+    """
+
+    def __init__(self, accel_mps2: float = ACCEL_BOUNDS_MPS2[1]):
+        if not (math.isfinite(accel_mps2) and accel_mps2 > 0.0):
+            raise ConfigError(f"controller `brisk`: `accel` must be finite and > 0, got {accel_mps2}")
+        self.idm_accel_mps2 = float(accel_mps2)
+        self.name = "brisk" if accel_mps2 == ACCEL_BOUNDS_MPS2[1] else f"brisk:accel={accel_mps2:g}"
+
+    def act(self, observations: np.ndarray, vehicle_ids: Sequence[str]) -> np.ndarray:
+        return np.full(len(observations), np.nan)
 
 
 def parse_settings_spec(controller: str, argument: str | None, known: Collection[str],
@@ -303,10 +336,16 @@ def _glosa(argument: str | None) -> Controller:
     return GlosaController(options)
 
 
+def _brisk(argument: str | None) -> Controller:
+    options = parse_settings_spec("brisk", argument, {"accel"})
+    return BriskController(options.get("accel", ACCEL_BOUNDS_MPS2[1]))
+
+
 register_controller("human", lambda argument: HumanController())
 register_controller("glosa", _glosa)
 register_controller("random", _random)
 register_controller("constant", _constant)
+register_controller("brisk", _brisk)
 
 
 def _plan(argument: str | None) -> Controller:

@@ -318,8 +318,8 @@ class PlanSettings:
     exit_accel: float = 0.0
     """Acceleration cap (m/s²) of a controlled vehicle past the stop line, in the junction and on the exit
     leg (0, the default: the kernel's rule, ``departure_accel``, or ``exit_dp``): it accelerates toward the
-    speed limit at ``min((limit − speed) / tau, exit_accel)``. Applied after the kernel, so it overrides
-    ``exit_dp``."""
+    speed limit at ``min((limit − speed) / tau, exit_accel)``. It overrides ``exit_dp`` (the kernel's
+    past-the-line command, Rust ``ExitRule::command``)."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -335,7 +335,7 @@ class PlanSettings:
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
             "stop_penalty_g": self.stop_penalty, "tube_mps": self.tube, "coarse_step": self.coarse_step,
             "min_stage_m": self.min_stage, "distance_price_g_per_s_km": self.distance_price,
-            "exit_dp": float(self.exit_dp != 0),
+            "exit_dp": float(self.exit_dp != 0), "exit_accel": self.exit_accel,
         }
 
 
@@ -485,10 +485,6 @@ class PlanController(Controller):
             keys, rows, np.ascontiguousarray(speed), np.ascontiguousarray(limit),
             np.ascontiguousarray(table, dtype=np.int64), _windows(o),
         )
-        if self.settings.exit_accel > 0:
-            s = self.settings
-            off = rows < 0
-            accel = np.where(off, np.clip((limit - speed) / s.tau, s.accel_min, s.exit_accel), accel)
         if self.settings.entry_busy > 0 or self.settings.entry_free > 0:
             # Distance from its lane start of each observed vehicle on an approach (inf elsewhere).
             position = np.where((where >= 0) & (rows >= 0), state.position_m[np.maximum(where, 0)], np.inf)

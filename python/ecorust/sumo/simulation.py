@@ -638,6 +638,22 @@ class Simulation:
                 self._own_accel.pop(vehicle_id, None)  # arrived
             self._speed_set.discard(vehicle_id)
 
+    def _retune_idm(self, accel: float) -> None:
+        """:attr:`Controller.idm_accel_mps2`: the observed vehicles of this step get IDM ``accel``;
+        those no longer observed get their own back (vehicles that left the network are skipped)."""
+        observed = self._last or ()
+        own = self._own_accel
+        vehicle = self._sumo.vehicle
+        for vehicle_id in own.keys() - set(observed):
+            try:
+                vehicle.setAccel(vehicle_id, own.pop(vehicle_id))
+            except self._sumo.TraCIException:
+                pass  # arrived
+        for vehicle_id in observed:
+            if vehicle_id not in own:
+                own[vehicle_id] = vehicle.getAccel(vehicle_id)
+                vehicle.setAccel(vehicle_id, accel)
+
     def _restore_accel(self, vehicle_id: str) -> None:
         """Give a released vehicle its own type ``accel`` back (where it was lifted)."""
         accel = self._own_accel.pop(vehicle_id, None)
@@ -661,6 +677,8 @@ class Simulation:
         self._require_running()
         libsumo = self._sumo
         try:
+            if self.controller.idm_accel_mps2 is not None:
+                self._retune_idm(self.controller.idm_accel_mps2)
             if accelerations is not None:
                 self._apply(accelerations)
             elif self._speed_set:

@@ -81,3 +81,65 @@ def test_commanded_acceleration_is_executed_and_the_type_accel_restored():
     # Without the lift the IDM safe speed caps the acceleration at the type's `accel`.
     assert capped.max() <= max(own_capped.values()) + 1e-6, (capped.max(), max(own_capped.values()))
     assert capped.mean() < 0.5 * COMMAND
+
+
+def _brisk(spec: str) -> tuple[np.ndarray, list[tuple[str, float, float]], float]:
+    """Run ``spec`` (a ``brisk`` controller) and check every vehicle's IDM ``accel`` each step.
+
+    Returns the speed gains per step (m/s²) of the observed vehicles between 0.5 m/s and 40 % of
+    the limit, the vehicles whose ``accel`` differed from the expectation (id, found, expected)
+    and the largest calibrated ``accel``. Expected: the controller's ``accel`` for the vehicles
+    observed in the step just run, the calibrated one of the demand table (the route file's three
+    decimals) for every other vehicle in the network."""
+    scenario = _scenario()
+    gains: list[float] = []
+    wrong: list[tuple[str, float, float]] = []
+    with Simulation(scenario, spec, record=False) as simulation:
+        simulation.reset(0)
+        target = simulation.controller.idm_accel_mps2
+        table = simulation.demand.vehicles
+        own = {vehicle_id: round(accel, 3) for vehicle_id, accel in zip(table["vehicle_id"], table["accel_mps2"])}
+        vehicle = simulation._sumo.vehicle
+        previous: dict[str, float] = {}
+        dt = scenario.step_s
+        while simulation.step_index < 500:
+            observation = simulation.observations()
+            observed = set(observation.vehicle_ids)
+            for row, vehicle_id in enumerate(observation.vehicle_ids):
+                speed = float(observation.speed_mps[row])
+                if 0.5 < previous.get(vehicle_id, 0.0) < 0.4 * LIMIT:
+                    gains.append((speed - previous[vehicle_id]) / dt)
+                previous[vehicle_id] = speed
+            simulation.step(simulation.controller.act(observation.values, observation.vehicle_ids))
+            for vehicle_id in vehicle.getIDList():
+                expected = target if vehicle_id in observed else own[vehicle_id]
+                found = vehicle.getAccel(vehicle_id)
+                if abs(found - expected) > 1e-9:
+                    wrong.append((vehicle_id, found, expected))
+    return np.asarray(gains), wrong, max(own.values())
+
+
+def test_brisk_drives_idm_with_its_accel_while_observed_and_restores_the_own():
+    gains, wrong, calibrated = _brisk("brisk")
+    assert not wrong, wrong[:5]
+    # IDM never accelerates faster than its `accel`; a leader departing from the stop line
+    # alone comes close to it (free-road factor 1 − (v/v0)⁴ ≥ 0.97 in this speed window).
+    assert gains.max() <= 2.0 + 1e-6
+    assert gains.max() > 0.9 * 2.0 > calibrated
+
+    gains, wrong, calibrated = _brisk("brisk:accel=1.2")
+    assert not wrong, wrong[:5]
+    assert calibrated < 0.9 * 1.2 < gains.max() <= 1.2 + 1e-6
+
+
+def test_brisk_spec_errors_name_the_setting():
+    import pytest
+    from ecorust.control import get_controller
+    from ecorust.exceptions import ConfigError
+
+    assert get_controller("brisk").idm_accel_mps2 == 2.0
+    assert get_controller("brisk:accel=1.5").name == "brisk:accel=1.5"
+    with pytest.raises(ConfigError, match="accel"):
+        get_controller("brisk:accel=0")
+    with pytest.raises(ConfigError, match="unknown setting `speed`"):
+        get_controller("brisk:speed=1")
