@@ -20,7 +20,10 @@ Usage::
 :attr:`ecorust.sumo.Scenario.yield_to_lane_changes` (controlled vehicles then ignore the lane changes they
 block, as in runs before 2026-12-24). ``--no-lift`` turns off :attr:`ecorust.sumo.Scenario.lift_accel_limit`
 (controlled vehicles then accelerate no faster than their human IDM, as in runs before session 17 of
-2026-12-24). ``--safety`` runs SUMO's SSM
+2026-12-24). ``--human-from DIR`` reuses the ``human`` rows of an earlier ``DIR/runs.parquet`` (same hour, horizon, seeds,
+suites and scenario key; an error names the intersection whose rows are missing) instead of re-running them:
+human drivers are not commanded, so their runs do not depend on the controller code (needs ``--no-ceiling``,
+not with ``--optimum`` or ``--safety``). ``--safety`` runs SUMO's SSM
 device and adds, per controller and adoption level, the mean conflicts per run, mean minimum
 TTC, mean maximum DRAC and the mean number of severe conflicts (minimum TTC < 1.5 s,
 ``ttc_severe``) per run (the ``human`` row holds the baseline's), and each one's change against
@@ -72,11 +75,13 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
                          idm: str | None, workers: int, suites, ceiling: bool = True,
                          optimum: bool = False, hour: str = "peak",
                          safety: bool = False, yield_to_lane_changes: bool = True, lift_accel_limit: bool = True,
+                         human: pl.DataFrame | None = None,
                          ) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
     base = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=1.0, horizon_steps=horizon,
                             idm_source=idm, yield_to_lane_changes=yield_to_lane_changes,
                             lift_accel_limit=lift_accel_limit)
-    tasks = [(base, "human", seed) for seed in seeds]
+    reused = None if human is None else reused_human(human, intersection, base.key, seeds, [suite.name for suite in suites])
+    tasks = [] if reused is not None else [(base, "human", seed) for seed in seeds]
     for level in adoption:
         scenario = dataset_scenario("salt-lake-city", intersection, hour=hour, penetration=level, horizon_steps=horizon,
                                     idm_source=idm, yield_to_lane_changes=yield_to_lane_changes,
@@ -94,6 +99,8 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
     ])
     runs = runs.join(metrics, on=["scenario_key", "controller", "seed"], how="left")
     runs = runs.join(idle_rates(results[:first_held], suites), on=["suite", "scenario_key", "controller", "seed"], how="left")
+    if reused is not None:
+        runs = pl.concat([reused, runs], how="diagonal_relaxed")
     optima = []
     if optimum:
         for result in results[: len(seeds)]:
@@ -111,6 +118,20 @@ def measure_intersection(intersection: str, seeds: list[int], horizon: int, adop
         table = ceiling_table(results[position], [(group, result) for (group, _), result in zip(held, chunk)], suites)
         ceilings.append(table.with_columns(pl.lit(int(seed)).alias("seed"), pl.lit(intersection).alias("intersection")))
     return runs, (pl.concat(ceilings) if ceilings else pl.DataFrame()), optima_frame
+
+
+def reused_human(human: pl.DataFrame, intersection: str, key: str, seeds: list[int], suites: list[str]) -> pl.DataFrame:
+    """The ``human`` rows of ``intersection`` from an earlier ``runs.parquet`` (``--human-from``): one per seed
+    and suite, of the same scenario key (same hour, horizon and scenario settings); an error names what is
+    missing. Human drivers are not commanded, so their runs do not depend on the controller code."""
+    rows = human.filter((pl.col("controller") == "human") & (pl.col("intersection") == intersection)
+                        & (pl.col("scenario_key") == key) & pl.col("seed").is_in(seeds) & pl.col("suite").is_in(suites))
+    found = set(zip(rows["seed"].to_list(), rows["suite"].to_list()))
+    missing = [(seed, suite) for seed in seeds for suite in suites if (seed, suite) not in found]
+    if missing or rows.height != len(found):
+        raise SystemExit(f"--human-from: intersection {intersection}, scenario {key}: "
+                         f"{'missing (seed, suite) ' + str(missing[:4]) if missing else 'duplicate rows'}")
+    return rows
 
 
 def idle_rates(results, suites) -> pl.DataFrame:  # noqa: ANN001
@@ -403,6 +424,9 @@ def main() -> None:
     parser.add_argument("--safety", action="store_true", help="run SUMO's SSM device (conflicts, TTC, DRAC)")
     parser.add_argument("--optimum", action="store_true",
                         help="also the per-vehicle optimum of every human run (ecorust.control.optimum) → optimum.parquet")
+    parser.add_argument("--human-from", type=Path, default=None, metavar="DIR",
+                        help="reuse the human runs of an earlier --out folder of the same hour, horizon, seeds and "
+                             "suites instead of re-running them (not with the ceiling, --optimum or --safety)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--combine", default=None, metavar="DIR,DIR",
                         help="only summarise the runs.parquet/ceilings.parquet of earlier --out folders into --out "
@@ -434,6 +458,11 @@ def main() -> None:
         return
     names = args.suites.split(",")
     suites = [load_suite(name) for name in names]
+    human = None
+    if args.human_from is not None:
+        if not args.no_ceiling or args.optimum or args.safety:
+            parser.error("--human-from needs --no-ceiling and no --optimum or --safety (they need the human results)")
+        human = pl.read_parquet(args.human_from / "runs.parquet")
     seeds = list(range(args.seeds))
     all_runs, all_ceilings, all_optima = [], [], []
     started = time.time()
@@ -443,7 +472,7 @@ def main() -> None:
             intersection, seeds, args.horizon, [float(x) for x in args.adoption.split(",") if x],
             [c for c in args.controllers.split(";" if ";" in args.controllers else ",") if c], args.idm, args.workers, suites,
             ceiling=not args.no_ceiling, optimum=args.optimum, hour=args.hour, safety=args.safety,
-            yield_to_lane_changes=not args.no_yield, lift_accel_limit=not args.no_lift,
+            yield_to_lane_changes=not args.no_yield, lift_accel_limit=not args.no_lift, human=human,
         )
         if optima.height:
             all_optima.append(optima)
