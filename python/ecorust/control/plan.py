@@ -324,6 +324,26 @@ class PlanSettings:
     creep_mps: float = 3.0
     creep_start: float = 0.5
     creep_entry: float = 60.0
+    queue_headway: float = QUEUE["saturation_headway_s"]
+    """Saturation headway (s) of the queue model: the predicted time between the stop-line crossings of
+    two vehicles that discharge from a standing queue (kernel ``QueueSettings::saturation_headway_s``;
+    default :data:`QUEUE`'s, measured on SUMO's human drivers). A controlled vehicle standing in the queue
+    is released from its stop at the time the model predicts, so this sets how fast a queue of controlled
+    vehicles discharges too."""
+    queue_startup: float = QUEUE["startup_s"]
+    """Time (s) from the green onset to the crossing of the vehicle at the head of a standing queue
+    (kernel ``startup_s``; default :data:`QUEUE`'s)."""
+    queue_accel: float = QUEUE["human_accel"]
+    """Acceleration (m/s²) of the vehicles ahead when predicting their crossing (kernel ``human_accel``;
+    default :data:`QUEUE`'s)."""
+    queue_moving: float = QUEUE["moving_headway_s"]
+    """Headway (s) behind a vehicle ahead that crosses without having stopped (kernel
+    ``moving_headway_s``; default :data:`QUEUE`'s)."""
+
+    def queue(self) -> dict[str, float]:
+        """The queue model's constants: :data:`QUEUE` with this spec's ``queue_*`` settings."""
+        return {**QUEUE, "saturation_headway_s": self.queue_headway, "startup_s": self.queue_startup,
+                "human_accel": self.queue_accel, "moving_headway_s": self.queue_moving}
 
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
@@ -352,6 +372,13 @@ def parse_plan(argument: str | None) -> PlanSettings:
     if not settings.tube >= 0 or not settings.coarse_step > 0:
         raise ConfigError(f"plan setting out of range in `{argument}`: tube must be ≥ 0 and coarse_step > 0 "
                           f"(got tube={settings.tube}, coarse_step={settings.coarse_step})")
+    queue = {"queue_headway": settings.queue_headway, "queue_startup": settings.queue_startup,
+             "queue_accel": settings.queue_accel, "queue_moving": settings.queue_moving}
+    bad = [f"{name}={value}" for name, value in queue.items()
+           if not math.isfinite(value) or value < 0 or (name == "queue_accel" and value == 0)]
+    if bad:
+        raise ConfigError(f"plan setting out of range in `{argument}`: the queue_* settings must be finite and ≥ 0, "
+                          f"queue_accel > 0 (got {', '.join(bad)})")
     return settings
 
 
@@ -446,7 +473,8 @@ class PlanController(Controller):
             unique = np.array([0])
         max_speed = max([float(v) for v in vehicles["speed_limit_mps"].to_list()] + [leg.speed_limit_mps for leg in simulation.scenario.legs] + [1.0])
         tables = rate_tables(suite, unique, [(self.settings.temperature, self.settings.humidity)], max_speed * 1.2)
-        self._planner = Planner(tables, SPEED_STEP, ACCEL_MIN, ACCEL_STEP, self.settings.kernel(), QUEUE, float(self.settings.replan))
+        self._planner = Planner(tables, SPEED_STEP, ACCEL_MIN, ACCEL_STEP, self.settings.kernel(), self.settings.queue(),
+                                float(self.settings.replan))
         self._previous: dict[int, tuple[float, float]] = {}
         self._holding: set[int] = set()
         self._min_gap = (vehicles["min_gap_m"].to_numpy().astype(np.float64) if "min_gap_m" in vehicles.columns

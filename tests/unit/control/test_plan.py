@@ -536,3 +536,34 @@ def test_plan_exit_accel_caps_the_acceleration_past_the_line():
                 .filter(pl.col("t").rank("ordinal").over("vehicle_id") > 1))
         past[spec] = float(rows["accel"].max())
     assert past["plan:exit_accel=0.5"] <= 0.5 + 1e-6 < past["plan"], past
+
+
+def test_plan_queue_settings_set_the_predicted_discharge(car):
+    # One lane: three vehicles standing at the stop line (0, 7.5 and 15 m) and the controlled ego 250 m
+    # back at 10 m/s; the light turns green in 20 s for 60 s. The queue model lets the head of the queue
+    # cross `startup_s` after the onset and each next one `saturation_headway_s` later, so the ego can
+    # cross no earlier than 20 + startup + 3 · headway (Rust `arrival`); it glides to cross then. The
+    # queue_* settings must reach that model: a faster discharge moves the ego's crossing earlier.
+    from ecorust._core import Planner
+    from ecorust.control.plan import ACCEL_MIN, ACCEL_STEP, QUEUE, SPEED_STEP, rate_tables
+
+    suite, model = car
+    table = rate_tables(suite, np.array([model]), [(20.0, 50.0)], 14.0 * 1.2)
+    arrivals = {}
+    for headway, startup in ((QUEUE["saturation_headway_s"], QUEUE["startup_s"]), (1.8, 2.0)):
+        settings = parse_plan(f"queue_headway={headway},queue_startup={startup}")
+        planner = Planner(np.ascontiguousarray(table), SPEED_STEP, ACCEL_MIN, ACCEL_STEP, settings.kernel(),
+                          settings.queue(), settings.replan)
+        windows = np.full((1, 3, 2), np.inf)
+        windows[0, 0] = (20.0, 80.0)
+        planner.act(0.0, np.zeros(4, np.int64), np.array([0.0, 7.5, 15.0, 250.0]), np.array([0.0, 0.0, 0.0, 10.0]),
+                    np.array([7], np.int64), np.array([3], np.int64), np.array([10.0]), np.array([14.0]),
+                    np.zeros(1, np.int64), windows)
+        kind, _, _, arrival, _, _ = planner.plan_of(7)
+        earliest = 20.0 + startup + 3 * headway
+        assert kind == 1 and earliest - 1e-6 <= arrival <= earliest + 1.5, (headway, startup, kind, arrival)
+        arrivals[headway] = arrival
+    assert arrivals[1.8] < arrivals[QUEUE["saturation_headway_s"]] - 3.0
+    for bad in ("queue_headway=-1", "queue_accel=0", "queue_startup=inf"):
+        with pytest.raises(ConfigError):
+            parse_plan(bad)
