@@ -1,4 +1,6 @@
-"""E per controller and paired differences across measure_issue12.py folders (issue 13, session 17).
+"""E per controller and paired differences across measure_issue12.py folders (issue 13, session 17;
+`--seeds N`, added in session 18, keeps seeds 0 … N − 1 of every folder, so that a 2-seed screen is paired with
+the same seeds of a 5-seed run).
 
 A folder's controller labels get the suffix after `:` (e.g. `exit_screen:@nolift`), so that the same spec
 measured with other code or settings stays apart. E = 1 − Σ CO2 per vehicle (controller) / Σ (human) over the
@@ -7,16 +9,25 @@ seed 0). Failed runs are left out. Run from the repository root:
 
     .venv/bin/python docs/notes/issue-13-session17/compare.py docs/notes/issue-13-session17/lift_screen: \
         docs/notes/issue-13-session17/exit_screen:@nolift
+
+    .venv/bin/python docs/notes/issue-13-session17/compare.py --seeds 2 docs/notes/issue-13-session18/plan_q_screen: \
+        docs/notes/issue-13-session17/full: docs/notes/issue-13-session18/brisk_peak:
 """
 import sys
 
 import numpy as np
 import polars as pl
 
+arguments = sys.argv[1:]
+seeds = None
+if arguments[:1] == ["--seeds"]:
+    seeds, arguments = int(arguments[1]), arguments[2:]
 frames = []
-for item in sys.argv[1:]:
+for item in arguments:
     folder, _, suffix = item.partition(":")
     frame = pl.read_parquet(f"{folder}/runs.parquet").filter(~pl.col("failed").fill_null(False))
+    if seeds is not None:
+        frame = frame.filter(pl.col("seed") < seeds)
     frame = frame.with_columns(pl.when(pl.col("controller") == "human").then(pl.col("controller"))
                                .otherwise(pl.col("controller") + suffix).alias("controller"))
     frames.append(frame)
