@@ -1,6 +1,7 @@
 """E per controller and paired differences across measure_issue12.py folders (issue 13, session 17;
 `--seeds N`, added in session 18, keeps seeds 0 … N − 1 of every folder, so that a 2-seed screen is paired with
-the same seeds of a 5-seed run).
+the same seeds of a 5-seed run; `--adoption A` keeps the controlled runs at adoption A, e.g. 0.2, read from the
+scenario key's last part, and the human runs).
 
 A folder's controller labels get the suffix after `:` (e.g. `exit_screen:@nolift`), so that the same spec
 measured with other code or settings stays apart. E = 1 − Σ CO2 per vehicle (controller) / Σ (human) over the
@@ -19,15 +20,22 @@ import numpy as np
 import polars as pl
 
 arguments = sys.argv[1:]
-seeds = None
-if arguments[:1] == ["--seeds"]:
-    seeds, arguments = int(arguments[1]), arguments[2:]
+seeds = adoption = None
+while arguments[:1] in (["--seeds"], ["--adoption"]):
+    if arguments[0] == "--seeds":
+        seeds = int(arguments[1])
+    else:
+        adoption = float(arguments[1])
+    arguments = arguments[2:]
 frames = []
 for item in arguments:
     folder, _, suffix = item.partition(":")
     frame = pl.read_parquet(f"{folder}/runs.parquet").filter(~pl.col("failed").fill_null(False))
     if seeds is not None:
         frame = frame.filter(pl.col("seed") < seeds)
+    if adoption is not None:  # the level is the scenario key's last part (`…/p0.2`); human runs are kept
+        frame = frame.filter((pl.col("controller") == "human")
+                             | pl.col("scenario_key").str.ends_with(f"/p{adoption:g}"))
     frame = frame.with_columns(pl.when(pl.col("controller") == "human").then(pl.col("controller"))
                                .otherwise(pl.col("controller") + suffix).alias("controller"))
     frames.append(frame)
