@@ -646,9 +646,9 @@ class Simulation:
         vehicle = self._sumo.vehicle
         for vehicle_id in own.keys() - set(observed):
             try:
-                vehicle.setAccel(vehicle_id, own.pop(vehicle_id))
+                self._restore_accel(vehicle_id)
             except self._sumo.TraCIException:
-                pass  # arrived
+                pass  # arrived (its entry is gone with the pop)
         for vehicle_id in observed:
             if vehicle_id not in own:
                 own[vehicle_id] = vehicle.getAccel(vehicle_id)
