@@ -44,11 +44,11 @@ lift and the session-17 defaults (``exit_dp=1``, ``departure_accel=0.5``), the �
 intersections × 5 seeds × 1,500 steps, peak, 100 %, 95 % bootstrap over intersections) gives 14.78 % [12.88,
 16.77] under neuralmoves (throughput +14.6 %, upstream wait 65.7 s per vehicle against human's 72.0 s), and
 ``plan:suite=study`` 21.32 % [18.79, 23.93] under ``study``; at 20 % 4.30 % [3.34, 5.41] and at 10 % 2.38 %
-[1.79, 3.07] under neuralmoves (GLOSA 0.68 % and 0.20 %). At 100 % most of it is the faster queue discharge, not
-the plan: ``brisk`` (:class:`ecorust.control.BriskController`, SUMO's IDM at the same 2 m/s², no planning) gives
-19.49 % [17.26, 21.67] under neuralmoves (throughput +24.7 %) and 9.22 % under ``study``; at 20 % and 10 % ``plan``
-is level with it under neuralmoves and ahead under ``study``. The figures below predate the lift (issue-13 note,
-sessions 17–21). Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
+[1.79, 3.07] under neuralmoves (GLOSA 0.68 % [0.24, 1.19] and 0.20 % [−0.02, 0.41]). At 100 % most of it is
+the faster queue discharge, not the plan: ``brisk`` (:class:`ecorust.control.BriskController`, SUMO's IDM at the
+same 2 m/s², no planning) gives 19.49 % [17.26, 21.67] under neuralmoves (throughput +24.7 %) and 9.22 % [6.39,
+12.17] under ``study``; at 20 % and 10 % ``plan`` is level with it under neuralmoves and ahead under ``study``.
+The figures below predate the lift (issue-13 note, sessions 17–21). Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
 (default 2 s = 4 steps of 0.5 s; staggered, as vehicles enter at different times) and follows
 its plan in between (planned speed at its current distance plus a correction with time constant
 1 s). Its inputs are recomputed then, and the plan is kept (up to :attr:`PlanSettings.hold`,
