@@ -27,8 +27,9 @@
 //!    still to come when a stop profile is known to be cheaper (with `tube_mps` > 0 and a fine
 //!    grid, only through the speeds near a coarse pass's profile: [`tube`]). Stopping is the
 //!    alternative: come to rest at the queue tail, idle until released, start again, depart; its
-//!    CO2 plus `stop_penalty_g` (default 10 g: what a standing start costs the lane) is compared
-//!    with the glide's and the cheaper profile is kept.
+//!    CO2 plus `stop_penalty_g` is compared with the glide's and the cheaper profile is kept
+//!    (default −10 g: a glide must save more than 10 g, since its slow column costs the lane more
+//!    than a standing start does once controlled vehicles start at up to 2 m/s²).
 //! 3. **Command** ([`Plan::command`]): the planned speed at the vehicle's current distance and
 //!    the stage's acceleration, with a proportional correction toward the planned speed.
 //!
@@ -184,9 +185,10 @@ pub struct PlanSettings {
     /// instead of waiting for the planned release; the binding applies it.
     pub leader_release: bool,
     /// Grams added to the stop profile's CO2 when choosing between gliding to the window and
-    /// stopping (0: the vehicle's own CO2 only; default 10): a price for what a standing start
+    /// stopping (0: the vehicle's own CO2 only; default −10, see below): a price for what a standing start
     /// costs the lane (a queue that discharges from rest clears fewer vehicles per green than
-    /// one that arrives moving).
+    /// one that arrives moving). Negative values price the glide instead: the slow column a
+    /// glide makes behind it, which stores fewer vehicles in the lane than a standing queue.
     pub stop_penalty_g: f64,
     /// Half-width (m/s) of the speed tube of the timed DP; 0 (default): the timed DP searches
     /// the whole speed grid. With `tube_mps > 0` and a grid finer than `coarse_step`, the timed
@@ -233,7 +235,7 @@ impl Default for PlanSettings {
             follower_count: 5,
             cooperative: true,
             leader_release: false,
-            stop_penalty_g: 10.0,
+            stop_penalty_g: -10.0,
             tube_mps: 0.0,
             coarse_step: 1.0,
             distance_price_g_per_s_km: 0.0,
@@ -265,7 +267,6 @@ impl PlanSettings {
             && self.follower_weight.is_finite()
             && self.follower_weight >= 0.0
             && self.stop_penalty_g.is_finite()
-            && self.stop_penalty_g >= 0.0
             && self.tube_mps.is_finite()
             && self.tube_mps >= 0.0
             && self.coarse_step > 0.0
@@ -2245,6 +2246,37 @@ mod tests {
         let glides = with(gap + 3.0);
         assert_eq!(glides.kind, PlanKind::Glide);
         assert!((glides.co2_g - glide.co2_g).abs() < 1e-6 * glide.co2_g.max(1.0));
+    }
+
+    #[test]
+    fn a_negative_stop_penalty_turns_a_glide_into_a_stop_only_beyond_the_difference() {
+        // 200 m out at 14 m/s, green from 25 s: alone the ego glides (its own CO2 is below the
+        // stop's). A negative penalty (a price on the glide) smaller than the difference keeps
+        // the glide; one clearly beyond it gives the stop profile, unchanged.
+        let ego = input(200.0, 14.0, 25.0);
+        let (glide, stop) = (forced(&ego, false), forced(&ego, true));
+        let gap = stop.co2_g - glide.co2_g;
+        assert!(gap > 1.0, "{gap}");
+        let with = |penalty: f64| {
+            let s = PlanSettings {
+                stop_penalty_g: penalty,
+                ..PlanSettings::default()
+            };
+            plan_vehicle(&ego, &[table()], &s).unwrap_or_else(|_| unreachable!())
+        };
+        assert_eq!(with(0.0).kind, PlanKind::Glide);
+        assert_eq!(with(-(gap - 0.5)).kind, PlanKind::Glide);
+        let stops = with(-(gap + 3.0));
+        assert_eq!(stops.kind, PlanKind::Stop);
+        assert!((stops.co2_g - stop.co2_g).abs() < 1e-6 * stop.co2_g.max(1.0));
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert!(PlanSettings {
+                stop_penalty_g: bad,
+                ..PlanSettings::default()
+            }
+            .validate()
+            .is_err());
+        }
     }
 
     #[test]

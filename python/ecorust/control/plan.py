@@ -40,15 +40,17 @@ so a plan can never cause a collision or a red-light violation; SUMO brakes a ve
 would. While commanded, a vehicle's IDM ``accel`` is raised to the controller's bound
 (:attr:`ecorust.sumo.Scenario.lift_accel_limit`, default since session 17): before, SUMO's IDM safe speed
 kept every controlled vehicle at or below the human drivers' 0.745 m/s², whatever the plan said. With the
-lift and the session-17 defaults (``exit_dp=1``, ``departure_accel=0.5``), the §3 protocol (40 Salt Lake City
-intersections × 5 seeds × 1,500 steps, peak, 100 %, 95 % bootstrap over intersections) gives 14.78 % [12.88,
-16.77] under neuralmoves (throughput +14.6 %, upstream wait 65.7 s per vehicle against human's 72.0 s), and
-``plan:suite=study`` 21.32 % [18.79, 23.93] under ``study``; at 20 % 4.30 % [3.34, 5.41] and at 10 % 2.38 %
-[1.79, 3.07] under neuralmoves (GLOSA 0.68 % [0.24, 1.19] and 0.20 % [−0.02, 0.41]). At 100 % most of it is
+lift, the session-17 defaults (``exit_dp=1``, ``departure_accel=0.5``) and session 22's ``stop_penalty=-10``,
+the §3 protocol (40 Salt Lake City intersections × 5 seeds × 1,500 steps, peak, 95 % bootstrap over
+intersections) gives 16.58 % [14.82, 18.44] at 100 % under neuralmoves and 14.15 % [12.29, 16.22] under
+``study`` (throughput +16.5 %, upstream wait 60.6 s per vehicle against human's 72.0 s; GLOSA 3.15 %), 4.35 %
+[3.75, 4.99] at 20 % and 2.40 % [2.10, 2.70] at 10 % under neuralmoves (GLOSA 0.68 % [0.24, 1.19] and 0.20 %
+[−0.02, 0.41]); with session 17's 10 g the same protocol gave 14.78 % [12.88, 16.77], 4.30 % and 2.38 %.
+``plan:suite=study`` (10 g) gives 21.32 % [18.79, 23.93] under ``study``. At 100 % most of it is
 the faster queue discharge, not the plan: ``brisk`` (:class:`ecorust.control.BriskController`, SUMO's IDM at the
 same 2 m/s², no planning) gives 19.49 % [17.26, 21.67] under neuralmoves (throughput +24.7 %) and 9.22 % [6.39,
 12.17] under ``study``; at 20 % and 10 % ``plan`` is level with it under neuralmoves and ahead under ``study``.
-The figures below predate the lift (issue-13 note, sessions 17–21). Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
+The figures below predate the lift (issue-13 note, sessions 17–22). Each vehicle is considered for a new plan every :attr:`PlanSettings.replan` seconds
 (default 2 s = 4 steps of 0.5 s; staggered, as vehicles enter at different times) and follows
 its plan in between (planned speed at its current distance plus a correction with time constant
 1 s). Its inputs are recomputed then, and the plan is kept (up to :attr:`PlanSettings.hold`,
@@ -56,9 +58,11 @@ its plan in between (planned speed at its current distance plus a correction wit
 the time bin, the place to stop by less than 1 m, the vehicle within one speed step of its
 planned speed — since re-planning would give the same profile; this halves the plans made.
 
-The glide-vs-stop choice adds ``stop_penalty`` (default 10 g) to the stop profile's CO2: a
-standing start costs the lane capacity (a queue that arrives moving clears more vehicles per
-green), which the vehicle's own CO2 does not see. Measured on the 40 real Salt Lake City
+The glide-vs-stop choice adds ``stop_penalty`` to the stop profile's CO2 (default −10 g since session 22: a
+glide is kept only when it saves more than 10 g over stopping, because its slow column costs the lane more than
+a standing start once controlled vehicles start at up to 2 m/s²; before the lift it was +10 g, a price on the
+standing start, which a human-paced queue discharge made costly). The history below is of the +10 g default.
+Measured on the 40 real Salt Lake City
 intersections (5 seeds × 1,500 steps, peak, neuralmoves, 95 % bootstrap over intersections), the
 two together move ``plan`` at 100 % adoption from −0.0 % [−1.5, 1.4] to 2.95 % [0.64, 5.44] and
 at 20 % from 1.0 % [0.4, 1.7] to 1.34 % [0.50, 2.26] (issue-13 note, session 6). With the
@@ -162,10 +166,23 @@ class PlanSettings:
     [0.21, 1.24] at 10 %, 0.47 % [−0.59, 1.63] against 1.36 % [0.37, 2.43] at 50 % adoption), so
     it is off by default (issue-13 note, session 5)."""
     follower_count: float = 5
-    stop_penalty: float = 10.0
+    stop_penalty: float = -10.0
     """Grams added to the stop profile's CO2 in the glide-vs-stop choice (0: the vehicle's own CO2
-    only): a price for the standing start, which clears fewer vehicles per green than a queue that
-    arrives moving. Chosen on the even-numbered 20 of the 40 Salt Lake City intersections (3
+    only). Positive: a price for the standing start, which clears fewer vehicles per green than a queue
+    that arrives moving; negative (the default since session 22, −10 g): a price on the glide, whose slow
+    column behind it stores fewer vehicles in the lane than a standing queue and holds up the upstream
+    green's platoon.
+
+    Session 22 (after the lift of session 17, which lets a stopped controlled vehicle start at up to
+    2 m/s²; 40 Salt Lake City intersections, peak, 100 %, paired with +10 g, 95 % bootstrap over
+    intersections): on seeds 0–1, 0 / −10 / −30 g give +1.56 [+0.80, +2.25] / +1.87 [+0.97, +2.77] /
+    −2.94 [−4.08, −1.86] points under neuralmoves and +1.67 / +2.26 / −3.50 under ``study``. −10 g on 5
+    seeds: 16.58 % [14.82, 18.44] against 14.78 % (+1.80 [+1.06, +2.55]; on the held-out seeds 2–4 +1.76
+    [+1.04, +2.46]), ``study`` 14.15 % against 11.90 % (+2.24 [+1.29, +3.16]); throughput +16.5 % against
+    +14.6 %, upstream wait 60.6 s against 65.7 s (human 72.0 s); at 20 % and 10 % level with +10 g (+0.05
+    [−0.60, +0.64] and +0.02 [−0.52, +0.40] points). The history of the +10 g default follows.
+
+    Chosen (+10 g) on the even-numbered 20 of the 40 Salt Lake City intersections (3
     seeds, 600 steps, peak, neuralmoves, 95 % bootstrap over intersections): E at 100 % adoption
     2.04 % [0.44, 3.67] / 2.93 % [0.65, 5.06] / 2.94 % [0.52, 5.38] / 3.14 % [0.62, 5.49] /
     2.28 % [−0.37, 4.88] for 0 / 10 / 15 / 20 / 30 g (throughput against human −2.6 / +0.3 / +1.6 /
@@ -180,7 +197,7 @@ class PlanSettings:
     the upstream wait falls from 30.4 to 29.5 / 29.1 s per vehicle (human 28.3 s), throughput against
     human from +2.2 % to +1.1 % / −0.3 %. Under the longer protocol (5 seeds × 1,500 steps, peak, 100 %)
     0 g is worse: E −2.40 points [−3.88, −1.02] and E net of the wait −1.31 [−2.67, −0.01] paired with the
-    default, so the default stays 10 g. As an extra candidate of the zero-shot choice beside ``plan`` and
+    default, so the default stayed 10 g until the lift (session 22, above). As an extra candidate of the zero-shot choice beside ``plan`` and
     GLOSA it adds 0.34 points in sample and 0.09 ranked on other seeds under that protocol."""
     cooperative: float = 1.0
     """1 (default): a controlled vehicle ahead that plans to glide or cruise through is predicted to cross

@@ -64,14 +64,17 @@ def test_a_speed_tube_plans_about_as_the_whole_fine_grid(car, distance, speed, e
     # The tube restricts only the timed DP's speeds (and adds the coarse glide as a candidate):
     # it crosses inside the window, and its glide costs less than the default 1-m/s grid's
     # (5–11 % above the whole 0.25-m/s grid's on these cases) and within 3 % of the whole grid's.
+    # The +10 g stop penalty (the default before session 22) keeps these cases glides, so that the
+    # glides of the grids are what is compared (with −10 g the 200-m case stops on the whole grid).
     suite, model = car
     latest = earliest + 20.0
-    whole = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest, settings=PlanSettings(speed_step=0.25))
-    coarse = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest)
+    whole = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest,
+                        settings=PlanSettings(speed_step=0.25, stop_penalty=10.0))
+    coarse = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest, settings=PlanSettings(stop_penalty=10.0))
     assert whole["kind"] == coarse["kind"] == "glide"
     for width in (1.0, 2.0, 100.0):
         tube = plan_single(suite, model, distance, speed, 14.0, earliest, latest_s=latest,
-                           settings=PlanSettings(speed_step=0.25, tube=width))
+                           settings=PlanSettings(speed_step=0.25, tube=width, stop_penalty=10.0))
         assert tube["kind"] == "glide"
         assert earliest - 1e-6 <= tube["arrival_s"] <= latest + 1e-6
         assert tube["co2_g"] < coarse["co2_g"]
@@ -404,6 +407,12 @@ def test_glosa_speed_factor_bounds_the_speed_in_sumo():
     assert free.trajectories["speed"].max() > 13.9 + 0.5
 
 
+#: The lane rules below (`pack`, `entry_busy`, `distance_price`) act on the column of gliding vehicles,
+#: which the +10 g stop penalty of the sessions that built them made (the default until session 22);
+#: with the −10 g default most of these vehicles stop instead, and the rules have little to act on.
+GLIDING = "plan:stop_penalty=10"
+
+
 def test_plan_packing_stores_more_vehicles_on_an_oversaturated_approach():
     # A and C get 1,200 veh/h on one lane at a 0.3 green share (capacity about 500 veh/h): the queue
     # reaches back to the lane start every red. (At 900 veh/h and 0.4, the setting before controlled
@@ -414,15 +423,16 @@ def test_plan_packing_stores_more_vehicles_on_an_oversaturated_approach():
     from ecorust.sumo import run
 
     scenario = _three_legs("pack-test", 150.0, 13.9, 1200.0, 200.0, 0.3, 0.4, steps=800)
-    _option_is_safe_deterministic_and_acts("plan:pack=30,pack_mps=2", "plan", scenario, 100)
+    packed = f"{GLIDING},pack=30,pack_mps=2"
+    _option_is_safe_deterministic_and_acts(packed, GLIDING, scenario, 100)
     stored, wait = {}, {}
-    for spec in ("plan", "plan:pack=30,pack_mps=2"):
+    for spec in (GLIDING, packed):
         result = run(scenario, spec, seed=0, safety=False, score_emissions=False)
         approach = result.trajectories.filter(pl.col("segment") == "approach")
         stored[spec] = approach.group_by("t").len()["len"].mean()
         wait[spec] = result.metrics["upstream_wait_s"]
-    assert stored["plan:pack=30,pack_mps=2"] > stored["plan"], stored
-    assert wait["plan:pack=30,pack_mps=2"] < wait["plan"], wait
+    assert stored[packed] > stored[GLIDING], stored
+    assert wait[packed] < wait[GLIDING], wait
 
 
 def test_plan_with_a_busy_entry_keeps_the_upstream_platoon_moving():
@@ -434,10 +444,11 @@ def test_plan_with_a_busy_entry_keeps_the_upstream_platoon_moving():
     from ecorust.sumo import run
 
     scenario = _three_legs("entry-busy", 150.0, 13.9, 700.0, 300.0, 0.45, 0.35, steps=600)
-    _option_is_safe_deterministic_and_acts("plan:entry_busy=100", "plan", scenario, 100)
+    busy = f"{GLIDING},entry_busy=100"
+    _option_is_safe_deterministic_and_acts(busy, GLIDING, scenario, 100)
     wait = {spec: run(scenario, spec, seed=0, safety=False, score_emissions=False).metrics["upstream_wait_s"]
-            for spec in ("plan", "plan:entry_busy=100")}
-    assert wait["plan:entry_busy=100"] < wait["plan"], wait
+            for spec in (GLIDING, busy)}
+    assert wait[busy] < wait[GLIDING], wait
 
 
 def test_plan_entry_settings_out_of_range_are_refused():
@@ -482,10 +493,11 @@ def test_plan_distance_price_keeps_the_lane_entry_open_in_sumo():
     from ecorust.sumo import run
 
     scenario = _three_legs("distance-price", 150.0, 13.9, 700.0, 300.0, 0.45, 0.35, steps=600)
-    _option_is_safe_deterministic_and_acts("plan:distance_price=5", "plan", scenario, 100)
+    priced = f"{GLIDING},distance_price=5"
+    _option_is_safe_deterministic_and_acts(priced, GLIDING, scenario, 100)
     wait = {spec: run(scenario, spec, seed=0, safety=False, score_emissions=False).metrics["upstream_wait_s"]
-            for spec in ("plan", "plan:distance_price=5")}
-    assert wait["plan:distance_price=5"] < wait["plan"], wait
+            for spec in (GLIDING, priced)}
+    assert wait[priced] < wait[GLIDING], wait
 
 
 def test_plan_distance_price_out_of_range_is_refused():
@@ -551,7 +563,8 @@ def test_plan_queue_settings_set_the_predicted_discharge(car):
     table = rate_tables(suite, np.array([model]), [(20.0, 50.0)], 14.0 * 1.2)
     arrivals = {}
     for headway, startup in ((QUEUE["saturation_headway_s"], QUEUE["startup_s"]), (1.8, 2.0)):
-        settings = parse_plan(f"queue_headway={headway},queue_startup={startup}")
+        # +10 g: the ego glides to its crossing (with −10 g it stops at the queue's tail instead).
+        settings = parse_plan(f"stop_penalty=10,queue_headway={headway},queue_startup={startup}")
         planner = Planner(np.ascontiguousarray(table), SPEED_STEP, ACCEL_MIN, ACCEL_STEP, settings.kernel(),
                           settings.queue(), settings.replan)
         windows = np.full((1, 3, 2), np.inf)
