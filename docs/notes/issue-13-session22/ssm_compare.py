@@ -9,7 +9,9 @@ Per controller, paired with human by intersection and seed, 95 % bootstrap over 
    and the mean minimum TTC of the conflicts that human driving has and the controller does not (removed) and of
    those the controller has and human driving does not (new).
 
-    .venv/bin/python docs/notes/issue-13-session22/ssm_compare.py [FOLDER]
+    .venv/bin/python docs/notes/issue-13-session22/ssm_compare.py [FOLDER ...]
+
+(several folders are joined: e.g. the human runs of `ssm/` and a controller's runs in another folder).
 """
 from __future__ import annotations
 
@@ -38,13 +40,13 @@ def fmt(triple: tuple[float, float, float], digits: int = 3) -> str:
 
 
 def main() -> None:
-    folder = Path(sys.argv[1]) if len(sys.argv) > 1 else HERE / "ssm"
-    conflicts = pl.concat([pl.read_parquet(path) for path in sorted(folder.glob("conflicts_*.parquet"))],
+    folders = [Path(item) for item in sys.argv[1:]] or [HERE / "ssm"]
+    conflicts = pl.concat([pl.read_parquet(path) for folder in folders for path in sorted(folder.glob("conflicts_*.parquet"))],
                           how="diagonal_relaxed")
     conflicts = conflicts.with_columns(
         pl.col("ttc_s").fill_nan(None),
         place=pl.when(pl.col("ego_segment").is_null()).then(pl.lit("upstream")).otherwise(pl.lit("modeled")))
-    runs = pl.concat([pl.read_parquet(path) for path in sorted(folder.glob("runs_*.parquet"))])
+    runs = pl.concat([pl.read_parquet(path) for folder in folders for path in sorted(folder.glob("runs_*.parquet"))])
     keys = ["intersection", "seed"]
     print(f"{runs['intersection'].n_unique()} intersections, seeds {sorted(runs['seed'].unique().to_list())}; "
           f"conflicts per run (mean): " + ", ".join(
@@ -66,6 +68,20 @@ def main() -> None:
             share = f"{paired['c'].sum() / paired['h'].sum() - 1:+.0%}" if paired["h"].sum() else "n/a"
             print(f"  t < {t:.1f} s: human {per['h'].mean():7.1f}  {fmt(boot(per['d'].to_numpy().astype(float), rng), 1)}"
                   f"  ({share})")
+        print("conflicts per run with maximum DRAC above d (harsh braking):")
+        for d in (3.0, 4.0, 6.0):
+            def harsh(frame: pl.DataFrame) -> pl.DataFrame:
+                return (frame.filter(pl.col("drac_mps2").fill_nan(None) > d).group_by(keys).len()
+                        .with_columns(pl.col("len").cast(pl.Int64)))
+            paired = (runs.filter(pl.col("controller") == "human").select(keys)
+                      .join(harsh(human), on=keys, how="left").rename({"len": "h"})
+                      .join(harsh(mine), on=keys, how="left").rename({"len": "c"}).fill_null(0))
+            per = paired.group_by("intersection").agg((pl.col("c") - pl.col("h")).mean().alias("d"), pl.col("h").mean())
+            print(f"  DRAC > {d:.0f} m/s²: human {per['h'].mean():6.1f}  {fmt(boot(per['d'].to_numpy().astype(float), rng), 1)}"
+                  f"  ({controller} {paired['c'].mean():.1f})")
+        close = mine.filter(pl.col("ttc_s") < 0.5).group_by("place", "ego_controlled").len().sort("len", descending=True)
+        print("  conflicts with TTC < 0.5 s by where the ego was: " + "; ".join(
+            f"{row['place']}, controlled={row['ego_controlled']}: {row['len']}" for row in close.iter_rows(named=True)))
         # 2. Mean minimum TTC, all and by place.
         for place in ("all", "modeled", "upstream"):
             def mean_ttc(frame: pl.DataFrame) -> pl.DataFrame:

@@ -341,6 +341,17 @@ class PlanSettings:
     leg (0, the default: the kernel's rule, ``departure_accel``, or ``exit_dp``): it accelerates toward the
     speed limit at ``min((limit − speed) / tau, exit_accel)``. It overrides ``exit_dp`` (the kernel's
     past-the-line command, Rust ``ExitRule::command``)."""
+    safe_follow: float = 0.0
+    """Comfortable deceleration ``b`` (m/s²) of a car-following cap on the plan (0: off, the default). With
+    ``safe_follow=b`` a controlled vehicle on the approach is commanded at most the IDM acceleration behind
+    the vehicle directly ahead of it in its lane, ``a_max (1 − (s*/s)²)`` with ``s* = s0 + max(0, v T +
+    v Δv / (2 √(a_max b)))`` (Treiber et al. 2000, without the free-road term; ``a_max`` the plan's
+    ``accel_max``, ``s0`` the vehicle's minGap, ``T`` = ``safe_headway``, ``Δv`` the closing speed, ``s``
+    the gap). It brakes early and gently where a plan closes fast on a vehicle that stands or slows
+    (a queue tail further back than predicted), which SUMO's safe speed otherwise leaves to a late,
+    hard stop. SUMO's safe speed stays on either way."""
+    safe_headway: float = 1.0
+    """Time headway ``T`` (s) of ``safe_follow``."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -387,6 +398,9 @@ def parse_plan(argument: str | None) -> PlanSettings:
     if not settings.entry_busy >= 0 or not settings.entry_gap > 0:
         raise ConfigError(f"plan setting out of range in `{argument}`: entry_busy must be ≥ 0 and entry_gap > 0 "
                           f"(got entry_busy={settings.entry_busy}, entry_gap={settings.entry_gap})")
+    if not settings.safe_follow >= 0 or not math.isfinite(settings.safe_follow) or not settings.safe_headway >= 0:
+        raise ConfigError(f"plan setting out of range in `{argument}`: safe_follow and safe_headway must be finite "
+                          f"numbers ≥ 0 (got safe_follow={settings.safe_follow}, safe_headway={settings.safe_headway})")
     if not settings.distance_price >= 0 or not math.isfinite(settings.distance_price):
         raise ConfigError(f"plan setting out of range in `{argument}`: distance_price must be a finite number ≥ 0 "
                           f"(got distance_price={settings.distance_price})")
@@ -545,7 +559,42 @@ class PlanController(Controller):
             accel = self._pack(state, rows_all, rows, speed, limit, np.asarray(accel, dtype=np.float64))
         if self.settings.creep_gap > 0:
             accel = self._no_creep(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
+        if self.settings.safe_follow > 0:
+            accel = self._safe_follow(state, rows_all, rows, speed, np.asarray(accel, dtype=np.float64))
         return accel
+
+    def _safe_follow(self, state: Any, rows_all: np.ndarray, rows: np.ndarray, speed: np.ndarray,
+                     accel: np.ndarray) -> np.ndarray:
+        """Accelerations capped by :attr:`PlanSettings.safe_follow`'s car-following rule (see there)."""
+        s = self.settings
+        lane = state.lane_key[rows_all]
+        distance = state.distance_to_stop_m[rows_all]
+        v = state.speed_mps[rows_all]
+        length = state.length_m[rows_all]
+        key = state.index[rows_all]
+        # The vehicle directly ahead in the same lane on the approach (−1: none).
+        order = np.lexsort((distance, lane))
+        leader = np.full(len(rows_all), -1, dtype=np.int64)
+        same = lane[order][1:] == lane[order][:-1]
+        leader[order[1:][same]] = order[:-1][same]
+        ego = np.flatnonzero(rows >= 0)
+        if not len(ego):
+            return accel
+        r = rows[ego]
+        ahead = leader[r]
+        has = ahead >= 0
+        ego, r, ahead = ego[has], r[has], ahead[has]
+        if not len(ego):
+            return accel
+        gap = np.maximum(distance[r] - distance[ahead] - length[ahead], 0.01)
+        own = speed[ego]
+        closing = own - v[ahead]
+        s0 = self._min_gap[np.clip(key[r], 0, len(self._min_gap) - 1)]
+        wanted = s0 + np.maximum(0.0, own * s.safe_headway + own * closing / (2.0 * np.sqrt(s.accel_max * s.safe_follow)))
+        cap = s.accel_max * (1.0 - (wanted / gap) ** 2)
+        out = accel.copy()
+        out[ego] = np.minimum(out[ego], np.maximum(cap, -9.0))
+        return out
 
     def _entry_busy(self, vehicle_ids: Sequence[str], position: np.ndarray, speed: np.ndarray, limit: np.ndarray,
                     accel: np.ndarray) -> np.ndarray:
