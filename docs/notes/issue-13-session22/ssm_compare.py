@@ -3,7 +3,8 @@
 Per controller, paired with human by intersection and seed, 95 % bootstrap over intersections (2,000 draws, seed 0):
 
 1. conflicts per run with minimum TTC below t (t = 0.5 … 3 s), controller − human;
-2. the mean minimum TTC over all conflicts (session 21's measure), and over the conflicts on the modeled approach,
+2. the mean minimum TTC (of the TTCs within the device's 3-s threshold, as `ttc_min_s`) over all conflicts, and
+   over the conflicts on the modeled approach,
    junction and exit only (where the controller acts) and upstream of them (feeder and ghost, null segment);
 3. matched conflicts: (intersection, seed, ego, foe) present under both; the mean paired difference of minimum TTC;
    and the mean minimum TTC of the conflicts that human driving has and the controller does not (removed) and of
@@ -55,13 +56,16 @@ def main() -> None:
     for controller in [c for c in runs["controller"].unique(maintain_order=True).to_list() if c != "human"]:
         rng = np.random.default_rng(0)
         mine = conflicts.filter(pl.col("controller") == controller)
+        # The (intersection, seed) runs both have (a run without conflicts counts 0).
+        both_keys = (runs.filter(pl.col("controller") == "human").select(keys)
+                     .join(runs.filter(pl.col("controller") == controller).select(keys), on=keys))
         print(f"\n## {controller} − human")
         # 1. Counting distribution.
         print("conflicts per run with minimum TTC below t (human count; difference [95 %]):")
         for t in THRESHOLDS:
             def count(frame: pl.DataFrame) -> pl.DataFrame:
                 return frame.filter(pl.col("ttc_s") < t).group_by(keys).len().with_columns(pl.col("len").cast(pl.Int64))
-            paired = (runs.filter(pl.col("controller") == "human").select(keys)
+            paired = (both_keys
                       .join(count(human), on=keys, how="left").rename({"len": "h"})
                       .join(count(mine), on=keys, how="left").rename({"len": "c"}).fill_null(0))
             per = paired.group_by("intersection").agg((pl.col("c") - pl.col("h")).mean().alias("d"), pl.col("h").mean())
@@ -73,7 +77,7 @@ def main() -> None:
             def harsh(frame: pl.DataFrame) -> pl.DataFrame:
                 return (frame.filter(pl.col("drac_mps2").fill_nan(None) > d).group_by(keys).len()
                         .with_columns(pl.col("len").cast(pl.Int64)))
-            paired = (runs.filter(pl.col("controller") == "human").select(keys)
+            paired = (both_keys
                       .join(harsh(human), on=keys, how="left").rename({"len": "h"})
                       .join(harsh(mine), on=keys, how="left").rename({"len": "c"}).fill_null(0))
             per = paired.group_by("intersection").agg((pl.col("c") - pl.col("h")).mean().alias("d"), pl.col("h").mean())
@@ -86,6 +90,8 @@ def main() -> None:
         for place in ("all", "modeled", "upstream"):
             def mean_ttc(frame: pl.DataFrame) -> pl.DataFrame:
                 chosen = frame if place == "all" else frame.filter(pl.col("place") == place)
+                # Only TTCs within the device's 3-s threshold, as `ecorust.sumo.metrics.mean_conflict_ttc`.
+                chosen = chosen.filter(pl.col("ttc_s") <= 3.0)
                 return chosen.group_by(keys).agg(pl.col("ttc_s").mean(), pl.len().cast(pl.Int64).alias("n"))
             paired = mean_ttc(human).join(mean_ttc(mine), on=keys, suffix="_c")
             per = paired.group_by("intersection").agg((pl.col("ttc_s_c") - pl.col("ttc_s")).mean().alias("d"),
@@ -95,10 +101,11 @@ def main() -> None:
         # 3. Matched conflicts.
         pair = keys + ["ego", "foe"]
         first = lambda frame: frame.sort("begin").unique(pair, keep="first", maintain_order=True)  # noqa: E731
-        matched = first(human).join(first(mine), on=pair, suffix="_c")
+        within = lambda frame: frame.filter(pl.col("ttc_s") <= 3.0)  # noqa: E731
+        matched = within(first(human)).join(within(first(mine)), on=pair, suffix="_c")
         per = matched.group_by("intersection").agg((pl.col("ttc_s_c") - pl.col("ttc_s")).mean().alias("d"))
-        removed = first(human).join(first(mine), on=pair, how="anti")
-        new = first(mine).join(first(human), on=pair, how="anti")
+        removed = within(first(human)).join(first(mine), on=pair, how="anti")
+        new = within(first(mine)).join(first(human), on=pair, how="anti")
         print(f"matched (same ego, foe, intersection, seed): {matched.height} pairs; minimum TTC {controller} − human "
               f"{fmt(boot(per['d'].to_numpy().astype(float), rng))} s (human mean {matched['ttc_s'].mean():.3f} s)")
         print(f"  human-only conflicts: {removed.height}, mean minimum TTC {removed['ttc_s'].mean():.3f} s; "

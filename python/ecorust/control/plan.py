@@ -40,13 +40,17 @@ so a plan can never cause a collision or a red-light violation; SUMO brakes a ve
 would. While commanded, a vehicle's IDM ``accel`` is raised to the controller's bound
 (:attr:`ecorust.sumo.Scenario.lift_accel_limit`, default since session 17): before, SUMO's IDM safe speed
 kept every controlled vehicle at or below the human drivers' 0.745 m/s², whatever the plan said. With the
-lift, the session-17 defaults (``exit_dp=1``, ``departure_accel=0.5``) and session 22's ``stop_penalty=-10``,
-the §3 protocol (40 Salt Lake City intersections × 5 seeds × 1,500 steps, peak, 95 % bootstrap over
-intersections) gives 16.58 % [14.82, 18.44] at 100 % under neuralmoves and 14.15 % [12.29, 16.22] under
-``study`` (throughput +16.5 %, upstream wait 60.6 s per vehicle against human's 72.0 s; GLOSA 3.15 %), 4.35 %
-[3.75, 4.99] at 20 % and 2.40 % [2.10, 2.70] at 10 % under neuralmoves (GLOSA 0.68 % [0.24, 1.19] and 0.20 %
-[−0.02, 0.41]); with session 17's 10 g the same protocol gave 14.78 % [12.88, 16.77], 4.30 % and 2.38 %.
-``plan:suite=study`` (10 g) gives 21.32 % [18.79, 23.93] under ``study``. At 100 % most of it is
+lift, the session-17 defaults (``exit_dp=1``, ``departure_accel=0.5``) and session 22's ``stop_penalty=-10``
+without the car-following cap (``safe_follow=0``), the §3 protocol (40 Salt Lake City intersections × 5 seeds ×
+1,500 steps, peak, 95 % bootstrap over intersections) gives 16.58 % [14.82, 18.44] at 100 % under neuralmoves
+and 14.15 % [12.29, 16.22] under ``study`` (throughput +16.5 %, upstream wait 60.6 s per vehicle against human's
+72.0 s; GLOSA 3.15 %), 4.35 % [3.75, 4.99] at 20 % and 2.40 % [2.10, 2.70] at 10 % under neuralmoves (GLOSA
+0.68 % [0.24, 1.19] and 0.20 % [−0.02, 0.41]); with session 17's 10 g the same protocol gave 14.78 % [12.88,
+16.77], 4.30 % and 2.38 %. But without the cap a plan can close fast on a queue tail and leave the stop to SUMO's
+safe speed: six times human's conflicts under 0.5 s of TTC. The default cap (``safe_follow=2``, see there) removes
+them and costs 1.87 points at 100 %: 14.71 % [12.93, 16.51] under neuralmoves, 11.64 % [9.64, 13.70] under
+``study``, throughput +14.8 %. ``plan:suite=study,stop_penalty=10,safe_follow=0`` gives 21.32 % [18.79, 23.93]
+under ``study``. At 100 % most of it is
 the faster queue discharge, not the plan: ``brisk`` (:class:`ecorust.control.BriskController`, SUMO's IDM at the
 same 2 m/s², no planning) gives 19.49 % [17.26, 21.67] under neuralmoves (throughput +24.7 %) and 9.22 % [6.39,
 12.17] under ``study``; at 20 % and 10 % ``plan`` is level with it under neuralmoves and ahead under ``study``.
@@ -341,17 +345,28 @@ class PlanSettings:
     leg (0, the default: the kernel's rule, ``departure_accel``, or ``exit_dp``): it accelerates toward the
     speed limit at ``min((limit − speed) / tau, exit_accel)``. It overrides ``exit_dp`` (the kernel's
     past-the-line command, Rust ``ExitRule::command``)."""
-    safe_follow: float = 0.0
-    """Comfortable deceleration ``b`` (m/s²) of a car-following cap on the plan (0: off, the default). With
-    ``safe_follow=b`` a controlled vehicle on the approach is commanded at most the IDM acceleration behind
-    the vehicle directly ahead of it in its lane, ``a_max (1 − (s*/s)²)`` with ``s* = s0 + max(0, v T +
-    v Δv / (2 √(a_max b)))`` (Treiber et al. 2000, without the free-road term; ``a_max`` the plan's
-    ``accel_max``, ``s0`` the vehicle's minGap, ``T`` = ``safe_headway``, ``Δv`` the closing speed, ``s``
-    the gap). It brakes early and gently where a plan closes fast on a vehicle that stands or slows
-    (a queue tail further back than predicted), which SUMO's safe speed otherwise leaves to a late,
-    hard stop. SUMO's safe speed stays on either way."""
+    safe_follow: float = 2.0
+    """Comfortable deceleration ``b`` (m/s²) of a car-following cap on the plan (0: off; default 2 since
+    session 22). With ``safe_follow=b`` a controlled vehicle on the approach is commanded at most the IDM
+    acceleration behind the vehicle directly ahead of it in its lane, ``a_max (1 − (s*/s)²)`` with ``s* = s0
+    + max(0, v T + v Δv / (2 √(a_max b)))`` (Treiber et al. 2000, without the free-road term; ``a_max`` the
+    plan's ``accel_max``, ``s0`` the vehicle's minGap, ``T`` = ``safe_headway``, ``Δv`` the closing speed,
+    ``s`` the gap). It brakes early and gently where a plan closes fast on a vehicle that stands or slows
+    (a queue tail further back than predicted), which SUMO's safe speed otherwise leaves to a late, hard
+    stop. SUMO's safe speed stays on either way.
+
+    Measured (issue-13 note, session 22; 40 Salt Lake City intersections, peak, 100 %, 1,500 steps, 95 %
+    bootstrap over intersections): without it, ``plan`` (−10 g) has six times human's conflicts closer than
+    0.5 s of TTC (14.0 against 2.3 per run, 2 seeds, SUMO's SSM device), nearly all with a controlled
+    vehicle closing on its leader on the approach, at DRAC up to 9 m/s² and beyond. ``safe_follow=2`` (with
+    ``safe_headway=1``) costs 1.87 points [1.56, 2.23] of E under neuralmoves (14.71 % [12.93, 16.51]
+    against 16.58 %, 5 seeds; ``study`` 11.64 % against 14.15 %; throughput +14.8 % against +16.5 %). A
+    shorter headway keeps E (``safe_headway=0``: +0.03 points [−0.07, +0.12]; ``safe_follow=3,
+    safe_headway=0.5``: −0.09 [−0.29, +0.11]; seeds 0–1) but not the safety: at SLC 9 (seed 0) they leave
+    58–82 conflicts under 0.5 s where ``safe_headway=1`` leaves none (human 2)."""
     safe_headway: float = 1.0
-    """Time headway ``T`` (s) of ``safe_follow``."""
+    """Time headway ``T`` (s) of ``safe_follow`` (the closing-speed term alone does not stop the hard brakes:
+    see ``safe_follow``)."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5

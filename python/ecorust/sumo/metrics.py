@@ -35,7 +35,8 @@ Definitions (all over the measured window, after the warm-up, unless said otherw
     The insertion backlog (:mod:`ecorust.sumo.backlog`), counted and reported with every run,
     never silently dropped.
 Safety (SUMO ``device.ssm``; conflicts that begin after the warm-up)
-    ``conflicts``, ``ttc_min_s`` (mean of each conflict's minimum TTC), ``ttc_severe`` (the
+    ``conflicts``, ``ttc_min_s`` (mean of each conflict's minimum TTC, over the conflicts whose TTC is
+    within the device's 3-s threshold: :func:`mean_conflict_ttc`), ``ttc_severe`` (the
     number of conflicts whose minimum TTC is below :data:`SEVERE_TTC_S`, 1.5 s: a count, so that
     fewer mild conflicts cannot make it look worse the way they move the mean), ``pet_s`` (mean PET),
     ``drac_max_mps2`` (mean of maximum DRAC), ``max_speed_mps`` (MaxS: mean over conflicts of
@@ -69,6 +70,8 @@ __all__ = [
     "complete_vehicle_ids",
     "read_ssm",
     "SEVERE_TTC_S",
+    "SSM_TTC_THRESHOLD_S",
+    "mean_conflict_ttc",
     "severe_conflicts",
     "run_co2_per_vehicle",
     "score_co2",
@@ -159,6 +162,21 @@ INVALID_SSM = 1e300
 #: ordinary and serious conflicts (Van der Horst 1990; the FHWA Surrogate Safety Assessment
 #: Model, Gettman et al. 2008, reports TTC ≤ 1.5 s as its default conflict threshold).
 SEVERE_TTC_S = 1.5
+
+#: SUMO's SSM device records a conflict when its TTC falls below 3 s (the device's default
+#: ``--device.ssm.thresholds``, which ecorust does not change) *or* its DRAC or PET crosses their
+#: thresholds; a conflict recorded for DRAC or PET may carry any TTC (tens of seconds, or ~10¹⁵ s
+#: at a near-zero closing speed). ``ttc_min_s`` averages only the TTCs up to this threshold.
+SSM_TTC_THRESHOLD_S = 3.0
+
+
+def mean_conflict_ttc(conflicts: pl.DataFrame, threshold_s: float = SSM_TTC_THRESHOLD_S) -> float:
+    """Mean minimum TTC (s) of the conflicts whose TTC is defined and at most ``threshold_s`` (NaN: none)."""
+    if not conflicts.height:
+        return math.nan
+    ttc = conflicts["ttc_s"].fill_nan(None).drop_nulls().to_numpy().astype(float)
+    ttc = ttc[np.isfinite(ttc) & (ttc <= threshold_s)]
+    return float(ttc.mean()) if len(ttc) else math.nan
 
 
 def severe_conflicts(conflicts: pl.DataFrame, threshold_s: float = SEVERE_TTC_S) -> int:
@@ -382,7 +400,7 @@ def build_result(
 
     metrics.update(
         conflicts=float(conflicts.height),
-        ttc_min_s=nanmean("ttc_s"),
+        ttc_min_s=mean_conflict_ttc(conflicts),
         ttc_severe=float(severe_conflicts(conflicts)),
         pet_s=nanmean("pet_s"),
         drac_max_mps2=nanmean("drac_mps2"),

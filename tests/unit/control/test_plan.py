@@ -410,7 +410,7 @@ def test_glosa_speed_factor_bounds_the_speed_in_sumo():
 #: The lane rules below (`pack`, `entry_busy`, `distance_price`) act on the column of gliding vehicles,
 #: which the +10 g stop penalty of the sessions that built them made (the default until session 22);
 #: with the −10 g default most of these vehicles stop instead, and the rules have little to act on.
-GLIDING = "plan:stop_penalty=10"
+GLIDING = "plan:stop_penalty=10,safe_follow=0"
 
 
 def test_plan_packing_stores_more_vehicles_on_an_oversaturated_approach():
@@ -586,22 +586,22 @@ def test_plan_safe_follow_brakes_gently_behind_its_leader_on_a_real_approach():
     # SLC 9 (peak, 100 %, seed 0, 700 steps), SUMO's SSM device: under `plan` a controlled vehicle can close
     # fast on a queue tail further back than its plan predicted and leave the stop to SUMO's safe speed,
     # a late hard brake (over 40 × 2 seeds × 1,500 steps, six times human's conflicts with TTC < 0.5 s;
-    # issue-13 note, session 22). With `safe_follow=2` it follows its leader by the IDM's interaction
+    # issue-13 note, session 22). With `safe_follow=2` (the default) it follows its leader by the IDM's interaction
     # term with a comfortable 2 m/s², so no conflict needs a deceleration much beyond that: the largest
     # DRAC stays under the plan's own braking bound (accel_min, 2.5 m/s²) plus a margin, and no conflict
     # comes within 0.5 s. Safe (no red-light crossing), deterministic and acting on the test T.
     from ecorust.sumo import dataset_scenario, run
 
-    _option_is_safe_deterministic_and_acts("plan:safe_follow=2", "plan", _scenario(steps=400), 50)
+    _option_is_safe_deterministic_and_acts("plan", "plan:safe_follow=0", _scenario(steps=400), 50)
     scenario = dataset_scenario("salt-lake-city", "9", hour="peak", penetration=1.0, horizon_steps=700)
     found = {}
-    for spec in ("plan", "plan:safe_follow=2"):
+    for spec in ("plan:safe_follow=0", "plan"):
         conflicts = run(scenario, spec, seed=0, safety=True, score_emissions=False).conflicts
         ttc = conflicts["ttc_s"].fill_nan(None).drop_nulls()
         found[spec] = (conflicts["drac_mps2"].fill_nan(None).drop_nulls().max(), int((ttc < 0.5).sum()), int((ttc < 1.0).sum()))
-    drac, close, near = found["plan:safe_follow=2"]
+    drac, close, near = found["plan"]
     assert drac <= 3.0 and close == 0, found
-    assert near <= found["plan"][2], found
+    assert near <= found["plan:safe_follow=0"][2], found
     with pytest.raises(ConfigError, match="safe_follow"):
         get_controller("plan:safe_follow=-1")
     with pytest.raises(ConfigError, match="safe_headway"):

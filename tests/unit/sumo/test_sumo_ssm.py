@@ -60,3 +60,22 @@ def test_severe_conflicts_count_defined_ttc_below_the_threshold(tmp_path):
     assert severe_conflicts(conflicts, 2.0) == 1
     assert severe_conflicts(conflicts, 3.0) == 2
     assert severe_conflicts(read_ssm(None)) == 0
+
+
+def test_the_mean_ttc_takes_only_ttcs_within_the_device_threshold(tmp_path):
+    # SUMO's SSM device also records conflicts for their DRAC or PET, and those may carry any TTC: one at
+    # 40 s and one at 2·10¹⁵ s (a near-zero closing speed, seen at SLC 9) would dominate a plain mean.
+    # The mean takes the defined TTCs up to the device's 3-s TTC threshold only.
+    import polars as pl
+    import pytest
+
+    from ecorust.sumo.metrics import SSM_TTC_THRESHOLD_S, mean_conflict_ttc
+
+    path = tmp_path / "ssm.xml"
+    path.write_text(SSM_XML)
+    assert SSM_TTC_THRESHOLD_S == 3.0
+    assert mean_conflict_ttc(read_ssm(path)) == pytest.approx((1.85 + 2.10) / 2)
+    extra = pl.DataFrame({"ttc_s": [1.85, 2.10, float("nan"), 40.0, 2.0e15]})
+    assert mean_conflict_ttc(extra) == pytest.approx((1.85 + 2.10) / 2)
+    assert math.isnan(mean_conflict_ttc(pl.DataFrame({"ttc_s": [40.0]})))
+    assert math.isnan(mean_conflict_ttc(read_ssm(None)))
