@@ -2223,6 +2223,15 @@ mod tests {
         assert!(with.arrival_s >= 30.0 - 1e-6 && with.arrival_s <= 60.0);
     }
 
+    /// The plan of `ego` alone with the default settings but `stop_penalty_g = penalty`.
+    fn with_stop_penalty(ego: &PlanInput, penalty: f64) -> Plan {
+        let s = PlanSettings {
+            stop_penalty_g: penalty,
+            ..PlanSettings::default()
+        };
+        plan_vehicle(ego, &[table()], &s).unwrap_or_else(|_| unreachable!())
+    }
+
     #[test]
     fn the_stop_penalty_turns_a_stop_into_a_glide_only_beyond_the_difference() {
         // The case above alone: the stop wins by the difference of the two profiles' own CO2
@@ -2234,13 +2243,7 @@ mod tests {
         let (glide, stop) = (forced(&ego, false), forced(&ego, true));
         let gap = glide.co2_g - stop.co2_g;
         assert!(gap > 1.0, "{gap}");
-        let with = |penalty: f64| {
-            let s = PlanSettings {
-                stop_penalty_g: penalty,
-                ..PlanSettings::default()
-            };
-            plan_vehicle(&ego, &[table()], &s).unwrap_or_else(|_| unreachable!())
-        };
+        let with = |penalty: f64| with_stop_penalty(&ego, penalty);
         assert_eq!(with(0.0).kind, PlanKind::Stop);
         assert_eq!(with(gap - 0.5).kind, PlanKind::Stop);
         let glides = with(gap + 3.0);
@@ -2257,13 +2260,7 @@ mod tests {
         let (glide, stop) = (forced(&ego, false), forced(&ego, true));
         let gap = stop.co2_g - glide.co2_g;
         assert!(gap > 1.0, "{gap}");
-        let with = |penalty: f64| {
-            let s = PlanSettings {
-                stop_penalty_g: penalty,
-                ..PlanSettings::default()
-            };
-            plan_vehicle(&ego, &[table()], &s).unwrap_or_else(|_| unreachable!())
-        };
+        let with = |penalty: f64| with_stop_penalty(&ego, penalty);
         assert_eq!(with(0.0).kind, PlanKind::Glide);
         assert_eq!(with(-(gap - 0.5)).kind, PlanKind::Glide);
         let stops = with(-(gap + 3.0));
