@@ -413,7 +413,8 @@ def parse_plan(argument: str | None) -> PlanSettings:
     if not settings.entry_busy >= 0 or not settings.entry_gap > 0:
         raise ConfigError(f"plan setting out of range in `{argument}`: entry_busy must be ≥ 0 and entry_gap > 0 "
                           f"(got entry_busy={settings.entry_busy}, entry_gap={settings.entry_gap})")
-    if not settings.safe_follow >= 0 or not math.isfinite(settings.safe_follow) or not settings.safe_headway >= 0:
+    if not (settings.safe_follow >= 0 and math.isfinite(settings.safe_follow) and settings.safe_headway >= 0
+            and math.isfinite(settings.safe_headway)):
         raise ConfigError(f"plan setting out of range in `{argument}`: safe_follow and safe_headway must be finite "
                           f"numbers ≥ 0 (got safe_follow={settings.safe_follow}, safe_headway={settings.safe_headway})")
     if not settings.distance_price >= 0 or not math.isfinite(settings.distance_price):
@@ -483,6 +484,16 @@ def _windows(observations: np.ndarray) -> np.ndarray:
     out[:, 1, 0], out[:, 1, 1] = g2, g2 + duration
     out[:, 2, 0], out[:, 2, 1] = g2 + cycle, g2 + cycle + duration
     return out
+
+
+def _leaders(lane: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Index of the vehicle directly ahead in the same lane (the next smaller distance to the stop line among
+    the approach vehicles of that lane; −1: none)."""
+    order = np.lexsort((distance, lane))
+    leader = np.full(len(lane), -1, dtype=np.int64)
+    same = lane[order][1:] == lane[order][:-1]
+    leader[order[1:][same]] = order[:-1][same]
+    return leader
 
 
 class PlanController(Controller):
@@ -587,11 +598,7 @@ class PlanController(Controller):
         v = state.speed_mps[rows_all]
         length = state.length_m[rows_all]
         key = state.index[rows_all]
-        # The vehicle directly ahead in the same lane on the approach (−1: none).
-        order = np.lexsort((distance, lane))
-        leader = np.full(len(rows_all), -1, dtype=np.int64)
-        same = lane[order][1:] == lane[order][:-1]
-        leader[order[1:][same]] = order[:-1][same]
+        leader = _leaders(lane, distance)
         ego = np.flatnonzero(rows >= 0)
         if not len(ego):
             return accel
@@ -672,11 +679,7 @@ class PlanController(Controller):
             if seen is not None and now > seen[0]:
                 a[k] = (speed_now - seen[1]) / (now - seen[0])
         self._previous = {vehicle: (now, speed_now) for vehicle, speed_now in zip(key, v.tolist())}
-        # The vehicle directly ahead in the same lane (−1: none on the approach).
-        order = np.lexsort((distance, lane))
-        leader = np.full(len(rows_all), -1, dtype=np.int64)
-        same = lane[order][1:] == lane[order][:-1]
-        leader[order[1:][same]] = order[:-1][same]
+        leader = _leaders(lane, distance)
         step = float(self._simulation.scenario.step_s)
         out = accel.copy()
         holding = set()

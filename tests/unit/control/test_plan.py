@@ -604,5 +604,6 @@ def test_plan_safe_follow_brakes_gently_behind_its_leader_on_a_real_approach():
     assert near <= found["plan:safe_follow=0"][2], found
     with pytest.raises(ConfigError, match="safe_follow"):
         get_controller("plan:safe_follow=-1")
-    with pytest.raises(ConfigError, match="safe_headway"):
-        get_controller("plan:safe_follow=2,safe_headway=-0.5")
+    for bad in ("safe_headway=-0.5", "safe_headway=inf", "safe_follow=inf"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0]):
+            get_controller(f"plan:{bad}")
