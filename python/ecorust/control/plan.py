@@ -600,8 +600,6 @@ class PlanController(Controller):
         key = state.index[rows_all]
         leader = _leaders(lane, distance)
         ego = np.flatnonzero(rows >= 0)
-        if not len(ego):
-            return accel
         r = rows[ego]
         ahead = leader[r]
         has = ahead >= 0
@@ -611,10 +609,11 @@ class PlanController(Controller):
         gap = np.maximum(distance[r] - distance[ahead] - length[ahead], 0.01)
         own = speed[ego]
         closing = own - v[ahead]
-        s0 = self._min_gap[np.clip(key[r], 0, len(self._min_gap) - 1)]
+        s0 = self._min_gap[key[r]]
         wanted = s0 + np.maximum(0.0, own * s.safe_headway + own * closing / (2.0 * np.sqrt(s.accel_max * s.safe_follow)))
         cap = s.accel_max * (1.0 - (wanted / gap) ** 2)
         out = accel.copy()
+        # A gap far below s* makes the cap unbounded below; SUMO's emergency deceleration (9 m/s²) is the floor.
         out[ego] = np.minimum(out[ego], np.maximum(cap, -9.0))
         return out
 

@@ -170,12 +170,18 @@ SEVERE_TTC_S = 1.5
 SSM_TTC_THRESHOLD_S = 3.0
 
 
+def _defined_ttc(conflicts: pl.DataFrame) -> np.ndarray:
+    """The minimum TTCs (s) of the conflicts of :func:`read_ssm` that have one (undefined ones are NaN there)."""
+    ttc = conflicts["ttc_s"].fill_nan(None).drop_nulls().to_numpy().astype(float)
+    return ttc[np.isfinite(ttc)]
+
+
 def mean_conflict_ttc(conflicts: pl.DataFrame, threshold_s: float = SSM_TTC_THRESHOLD_S) -> float:
     """Mean minimum TTC (s) of the conflicts whose TTC is defined and at most ``threshold_s`` (NaN: none)."""
     if not conflicts.height:
         return math.nan
-    ttc = conflicts["ttc_s"].fill_nan(None).drop_nulls().to_numpy().astype(float)
-    ttc = ttc[np.isfinite(ttc) & (ttc <= threshold_s)]
+    ttc = _defined_ttc(conflicts)
+    ttc = ttc[ttc <= threshold_s]
     return float(ttc.mean()) if len(ttc) else math.nan
 
 
@@ -183,8 +189,7 @@ def severe_conflicts(conflicts: pl.DataFrame, threshold_s: float = SEVERE_TTC_S)
     """Number of conflicts of :func:`read_ssm` whose minimum TTC is defined and below ``threshold_s``."""
     if not conflicts.height:
         return 0
-    ttc = conflicts["ttc_s"].fill_nan(None).drop_nulls()
-    return int((ttc < threshold_s).sum())
+    return int((_defined_ttc(conflicts) < threshold_s).sum())
 
 
 def read_ssm(path: Path | None) -> pl.DataFrame:
