@@ -367,6 +367,20 @@ class PlanSettings:
     safe_headway: float = 1.0
     """Time headway ``T`` (s) of ``safe_follow`` (the closing-speed term alone does not stop the hard brakes:
     see ``safe_follow``)."""
+    safe_idm: float = 0.0
+    """1: ``safe_follow``'s desired gap ``s*`` is the vehicle's own calibrated human driver's (its demand row's IDM
+    ``tau_s`` as ``T`` and ``√(a b)`` of its ``accel_mps2`` and ``decel_mps2`` in the closing-speed term) instead
+    of ``safe_headway`` and ``√(accel_max · safe_follow)``; the cap's scale stays the plan's ``accel_max`` (0: off,
+    the default). The calibrated posterior (IntersectionZoo) has a short headway (T 0.43 s on average) and a
+    small ``√(a b)`` (about 1.1 m/s², against 2 for ``safe_follow=2``): a driver that keeps close but brakes
+    early when it closes on a slower vehicle.
+
+    Not safe with the plan's accelerations: on SLC 0 and 9 (peak, 100 %, seed 0, 1,500 steps, SUMO's SSM device)
+    ``safe_idm=1`` leaves 68 and 78 conflicts under 0.5 s of TTC, all with a controlled ego, and a largest DRAC of
+    22.4 and 15.7 m/s², where the default cap leaves 2 and 0 (3.4 and 2.2 m/s²) and human driving 0 and 2 (2.8 and
+    4.9 m/s²). The calibrated drivers' short headway is safe behind their own gentle acceleration (0.745 m/s²), not
+    behind a plan that departs at up to 2 m/s² and closes up on a slower human leader (issue-13 note, session
+    23). Off by default."""
     creep_close: float = 3.0
     creep_mps: float = 3.0
     creep_start: float = 0.5
@@ -538,9 +552,18 @@ class PlanController(Controller):
                                 float(self.settings.replan))
         self._previous: dict[int, tuple[float, float]] = {}
         self._holding: set[int] = set()
-        self._min_gap = (vehicles["min_gap_m"].to_numpy().astype(np.float64) if "min_gap_m" in vehicles.columns
-                         else np.full(vehicles.height, 2.5))
+        self._min_gap = self._column(vehicles, "min_gap_m", 2.5)
+        self._idm_tau = self._column(vehicles, "tau_s", self.settings.safe_headway)
+        self._idm_comfort = np.sqrt(np.maximum(self._column(vehicles, "accel_mps2", self.settings.accel_max), 0.01)
+                                    * np.maximum(self._column(vehicles, "decel_mps2", max(self.settings.safe_follow, 0.1)), 0.01))
         self._table_of_row = np.asarray(self._table_of_row, dtype=np.int64).reshape(-1)
+
+    @staticmethod
+    def _column(vehicles: Any, name: str, default: float) -> np.ndarray:
+        """A demand column as float64 (``default`` for every row where the demand has no such column)."""
+        if name in vehicles.columns:
+            return vehicles[name].to_numpy().astype(np.float64)
+        return np.full(vehicles.height, float(default))
 
     @property
     def plans_made(self) -> int:
@@ -610,7 +633,11 @@ class PlanController(Controller):
         own = speed[ego]
         closing = own - v[ahead]
         s0 = self._min_gap[key[r]]
-        wanted = s0 + np.maximum(0.0, own * s.safe_headway + own * closing / (2.0 * np.sqrt(s.accel_max * s.safe_follow)))
+        if s.safe_idm > 0:
+            headway, comfort = self._idm_tau[key[r]], self._idm_comfort[key[r]]
+        else:
+            headway, comfort = s.safe_headway, np.sqrt(s.accel_max * s.safe_follow)
+        wanted = s0 + np.maximum(0.0, own * headway + own * closing / (2.0 * comfort))
         cap = s.accel_max * (1.0 - (wanted / gap) ** 2)
         out = accel.copy()
         # A gap far below s* makes the cap unbounded below; SUMO's emergency deceleration (9 m/s²) is the floor.

@@ -607,3 +607,28 @@ def test_plan_safe_follow_brakes_gently_behind_its_leader_on_a_real_approach():
     for bad in ("safe_headway=-0.5", "safe_headway=inf", "safe_follow=inf"):
         with pytest.raises(ConfigError, match=bad.split("=")[0]):
             get_controller(f"plan:{bad}")
+
+
+def test_plan_safe_idm_takes_the_desired_gap_of_the_vehicles_own_calibrated_driver():
+    # `safe_idm=1`: the cap's desired gap s* = s0 + v T + v Δv / (2 √(a b)) with the demand row's own IDM T, a and b
+    # (Treiber et al. 2000's interaction term), scaled by the plan's accel_max; without it, T = safe_headway and
+    # √(a b) = √(accel_max · safe_follow). Checked against the formula by hand on one ego behind a standing leader.
+    from types import SimpleNamespace
+
+    state = SimpleNamespace(lane_key=np.array([3, 3]), distance_to_stop_m=np.array([20.0, 50.0]),
+                            speed_mps=np.array([0.0, 10.0]), length_m=np.array([5.0, 5.0]), index=np.array([1, 0]))
+    caps = {}
+    for spec in ("plan", "plan:safe_idm=1"):
+        controller = get_controller(spec)
+        controller._min_gap = np.array([2.0, 2.5])
+        controller._idm_tau = np.array([0.4, 0.9])
+        controller._idm_comfort = np.sqrt(np.array([0.745, 0.7]) * np.array([1.6, 1.5]))
+        out = controller._safe_follow(state, np.array([0, 1]), np.array([1]), np.array([10.0]), np.array([1.0]))
+        caps[spec] = float(out[0])
+    gap = 50.0 - 20.0 - 5.0
+    own = 2.0 + 10.0 * 0.4 + 10.0 * 10.0 / (2.0 * np.sqrt(0.745 * 1.6))
+    default = 2.0 + 10.0 * 1.0 + 10.0 * 10.0 / (2.0 * np.sqrt(2.0 * 2.0))
+    assert caps["plan:safe_idm=1"] == pytest.approx(2.0 * (1.0 - (own / gap) ** 2))
+    assert caps["plan"] == pytest.approx(2.0 * (1.0 - (default / gap) ** 2))
+    # The calibrated driver anticipates a closing gap more (√(ab) ≈ 1.09 against 2 m/s²): it brakes harder here.
+    assert caps["plan:safe_idm=1"] < caps["plan"] < 0
