@@ -363,7 +363,9 @@ class PlanSettings:
     against 16.58 %, 5 seeds; ``study`` 11.64 % against 14.15 %; throughput +14.8 % against +16.5 %). A
     shorter headway keeps E (``safe_headway=0``: +0.03 points [−0.07, +0.12]; ``safe_follow=3,
     safe_headway=0.5``: −0.09 [−0.29, +0.11]; seeds 0–1) but not the safety: at SLC 9 (seed 0) they leave
-    58–82 conflicts under 0.5 s where ``safe_headway=1`` leaves none (human 2)."""
+    58–82 conflicts under 0.5 s where ``safe_headway=1`` leaves none (human 2). At 20 % and 10 % adoption the cap
+    costs nothing measurable: 4.19 % [3.52, 4.97] and 2.31 % [1.95, 2.72] under neuralmoves, paired with the runs
+    without it −0.16 [−0.52, +0.27] and −0.09 [−0.31, +0.15] points (5 seeds, peak; issue-13 note, session 23)."""
     safe_headway: float = 1.0
     """Time headway ``T`` (s) of ``safe_follow`` (the closing-speed term alone does not stop the hard brakes:
     see ``safe_follow``)."""
