@@ -62,7 +62,8 @@ its plan in between (planned speed at its current distance plus a correction wit
 the time bin, the place to stop by less than 1 m, the vehicle within one speed step of its
 planned speed — since re-planning would give the same profile; this halves the plans made.
 
-The glide-vs-stop choice adds ``stop_penalty`` to the stop profile's CO2 (default −10 g since session 22: a
+The glide-vs-stop choice adds ``stop_penalty`` to the stop profile's CO2 (+10 g when planned with ``study``,
+since session 23; otherwise −10 g since session 22: a
 glide is kept only when it saves more than 10 g over stopping, because its slow column costs the lane more than
 a standing start once controlled vehicles start at up to 2 m/s²; before the lift it was +10 g, a price on the
 standing start, which a human-paced queue discharge made costly). The history below is of the +10 g default.
@@ -98,7 +99,7 @@ import numpy as np
 from ecorust.control import ACCEL_BOUNDS_MPS2, FEATURES, Controller, parse_settings_spec
 from ecorust.exceptions import ConfigError, SimulationError
 
-__all__ = ["PlanSettings", "PlanController", "parse_plan", "rate_tables", "QUEUE", "plan_single"]
+__all__ = ["PlanSettings", "PlanController", "parse_plan", "rate_tables", "QUEUE", "STOP_PENALTY_G", "plan_single"]
 
 logger = logging.getLogger(__name__)
 _F = {name: index for index, name in enumerate(FEATURES)}
@@ -117,6 +118,10 @@ QUEUE = {
     "ego_lead_s": 1.0,
     "moving_headway_s": 1.5,
 }
+
+
+#: Default :attr:`PlanSettings.stop_penalty` (g) per planning suite (``default``: every suite not listed).
+STOP_PENALTY_G = {"default": -10.0, "study": 10.0}
 
 
 @dataclass(frozen=True)
@@ -170,12 +175,22 @@ class PlanSettings:
     [0.21, 1.24] at 10 %, 0.47 % [−0.59, 1.63] against 1.36 % [0.37, 2.43] at 50 % adoption), so
     it is off by default (issue-13 note, session 5)."""
     follower_count: float = 5
-    stop_penalty: float = -10.0
+    stop_penalty: float | None = None
     """Grams added to the stop profile's CO2 in the glide-vs-stop choice (0: the vehicle's own CO2
     only). Positive: a price for the standing start, which clears fewer vehicles per green than a queue
-    that arrives moving; negative (the default since session 22, −10 g): a price on the glide, whose slow
-    column behind it stores fewer vehicles in the lane than a standing queue and holds up the upstream
-    green's platoon.
+    that arrives moving; negative: a price on the glide, whose slow column behind it stores fewer vehicles
+    in the lane than a standing queue and holds up the upstream green's platoon. ``None`` (the default): the
+    planning suite's own value, :data:`STOP_PENALTY_G` (−10 g, since session 22; +10 g for ``study``, since
+    session 23), read by :attr:`stop_penalty_g`.
+
+    The two suites lean opposite ways. A likely reason: under neuralmoves a glide costs little (coasting is
+    priced near idle), so the planner glides where a stop and a 2 m/s² start would clear the lane faster, and
+    −10 g tilts it toward the stop; under ``study`` a gentle start (up to about 0.75 m/s²) is priced near idle,
+    so the planner stops and starts gently where gliding in would keep the queue moving, and +10 g tilts it
+    back. Measured, planned and scored with ``study`` (session 23; Salt Lake City intersections 0–20, seeds 0–1,
+    peak, 100 %, with the car-following cap, paired, 95 % bootstrap over intersections): +10 g gives +3.07
+    points [+1.60, +4.75] over −10 g (21.27 % against 18.2 %);
+    the §3 protocol's figures (5 seeds; 100, 20 and 10 %) are in the issue-13 note, session 23.
 
     Session 22 (after the lift of session 17, which lets a stopped controlled vehicle start at up to
     2 m/s²; 40 Salt Lake City intersections, peak, 100 %, paired with +10 g, 95 % bootstrap over
@@ -408,6 +423,13 @@ class PlanSettings:
         return {**QUEUE, "saturation_headway_s": self.queue_headway, "startup_s": self.queue_startup,
                 "human_accel": self.queue_accel, "moving_headway_s": self.queue_moving}
 
+    @property
+    def stop_penalty_g(self) -> float:
+        """:attr:`stop_penalty`, or the planning suite's default (:data:`STOP_PENALTY_G`) where it is ``None``."""
+        if self.stop_penalty is not None:
+            return float(self.stop_penalty)
+        return STOP_PENALTY_G.get(self.suite, STOP_PENALTY_G["default"])
+
     def kernel(self) -> dict[str, float]:
         """The kernel's setting names and values."""
         return {
@@ -416,7 +438,7 @@ class PlanSettings:
             "accel_min": self.accel_min, "departure_accel": self.departure_accel, "time_value_g_per_s": self.time_value,
             "hold_s": self.hold, "follower_weight": self.followers, "follower_count": float(int(self.follower_count)),
             "cooperative": float(self.cooperative != 0), "leader_release": float(self.leader_release != 0),
-            "stop_penalty_g": self.stop_penalty, "tube_mps": self.tube, "coarse_step": self.coarse_step,
+            "stop_penalty_g": self.stop_penalty_g, "tube_mps": self.tube, "coarse_step": self.coarse_step,
             "min_stage_m": self.min_stage, "distance_price_g_per_s_km": self.distance_price,
             "exit_dp": float(self.exit_dp != 0), "exit_accel": self.exit_accel,
         }

@@ -632,3 +632,18 @@ def test_plan_safe_idm_takes_the_desired_gap_of_the_vehicles_own_calibrated_driv
     assert caps["plan"] == pytest.approx(2.0 * (1.0 - (default / gap) ** 2))
     # The calibrated driver anticipates a closing gap more (√(ab) ≈ 1.09 against 2 m/s²): it brakes harder here.
     assert caps["plan:safe_idm=1"] < caps["plan"] < 0
+
+
+def test_plan_stop_penalty_defaults_to_the_planning_suites_own_value():
+    # `stop_penalty` left unset takes the planning suite's value (STOP_PENALTY_G): −10 g under neuralmoves (and any
+    # suite not listed), +10 g under `study` (issue-13 note, sessions 22–23); a value given is kept, 0 included,
+    # and it is what the kernel gets.
+    from ecorust.control.plan import STOP_PENALTY_G
+
+    assert STOP_PENALTY_G == {"default": -10.0, "study": 10.0}
+    cases = {"": -10.0, "suite=neuralmoves": -10.0, "suite=study": 10.0, "suite=study,stop_penalty=-10": -10.0,
+             "suite=study,stop_penalty=0": 0.0, "stop_penalty=25": 25.0}
+    for spec, grams in cases.items():
+        settings = parse_plan(spec or None)
+        assert settings.stop_penalty_g == grams and settings.kernel()["stop_penalty_g"] == grams, spec
+    assert get_controller("plan:suite=study").settings.stop_penalty_g == 10.0
