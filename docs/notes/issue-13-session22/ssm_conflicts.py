@@ -15,6 +15,8 @@ was at its minimum-TTC time (segment, speed, whether it was controlled). `ssm_co
 Run from the repository root (about 30 min on 2 cores for 40 intersections × 2 seeds × 3 controllers):
 
     .venv/bin/python docs/notes/issue-13-session22/ssm_conflicts.py --seeds 2 --workers 2
+
+`--adoption A` (session 24) runs the controllers at that share of controlled vehicles (default 1).
 """
 from __future__ import annotations
 
@@ -51,6 +53,8 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=1500)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=HERE / "ssm")
+    parser.add_argument("--adoption", type=float, default=1.0,
+                        help="share of controlled vehicles (session 24; the human runs do not depend on it)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     controllers = args.controllers.split(";")
@@ -59,7 +63,7 @@ def main() -> None:
         path = args.out / f"conflicts_{intersection}.parquet"
         if path.exists():  # resumable: one file per intersection
             continue
-        scenario = dataset_scenario("salt-lake-city", intersection, hour=args.hour, penetration=1.0,
+        scenario = dataset_scenario("salt-lake-city", intersection, hour=args.hour, penetration=args.adoption,
                                     horizon_steps=args.horizon)
         tasks = [(scenario, controller, seed) for controller in controllers for seed in range(args.seeds)]
         results = run_many(tasks, workers=args.workers, safety=True, score_emissions=False)

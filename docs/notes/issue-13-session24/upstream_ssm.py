@@ -26,24 +26,16 @@ import polars as pl
 
 BINS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 SPEEDS = (("closing < 2 m/s", 0.0, 2.0), ("closing 2–5 m/s", 2.0, 5.0), ("closing > 5 m/s", 5.0, 1e9))
-DRAWS = 2000
 KEYS = ["intersection", "seed"]
 
-
-def boot(values: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float]:
-    values = values[np.isfinite(values)]
-    draws = rng.integers(0, len(values), size=(DRAWS, len(values)))
-    means = values[draws].mean(axis=1)
-    return float(values.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+# The bootstrap and the format of session 22's `ssm_compare.py` (2,000 draws), so both scripts' intervals agree.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "issue-13-session22"))
+from ssm_compare import boot, fmt  # noqa: E402
 
 
-def fmt(triple: tuple[float, float, float], digits: int = 2) -> str:
-    mean, low, high = triple
-    return f"{mean:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]"
-
-
-def paired(counts: pl.DataFrame, runs: pl.DataFrame, controller: str, per_vehicle: bool) -> np.ndarray:
-    """Per intersection, the mean over seeds of (controller − human) of `n` (per 1,000 vehicles through if asked)."""
+def paired(counts: pl.DataFrame, runs: pl.DataFrame, controller: str, per_vehicle: bool) -> tuple[np.ndarray, float]:
+    """Per intersection, the mean over seeds of (controller − human) of `n` (per 1,000 vehicles through if asked),
+    and human's mean of `n` over the intersections."""
     both = (runs.filter(pl.col("controller") == "human").select(*KEYS, pl.col("vehicles_through").alias("vh"))
             .join(runs.filter(pl.col("controller") == controller).select(*KEYS, pl.col("vehicles_through").alias("vc")), on=KEYS))
     frame = (both.join(counts.filter(pl.col("controller") == "human").select(*KEYS, pl.col("n").alias("h")), on=KEYS, how="left")

@@ -189,8 +189,9 @@ class PlanSettings:
     so the planner stops and starts gently where gliding in would keep the queue moving, and +10 g tilts it
     back. Measured, planned and scored with ``study`` (session 23; Salt Lake City intersections 0–20, seeds 0–1,
     peak, 100 %, with the car-following cap, paired, 95 % bootstrap over intersections): +10 g gives +3.07
-    points [+1.60, +4.75] over −10 g (21.27 % against 18.2 %);
-    the §3 protocol's figures (5 seeds; 100, 20 and 10 %) are in the issue-13 note, session 23.
+    points [+1.60, +4.75] over −10 g (21.27 % against 18.2 %). Under the §3 protocol (all 40, 5 seeds, peak,
+    100 %) +2.66 [+1.85, +3.51] (19.66 % against 16.99 %), and on the runs it was not chosen on (SLC 21–39; SLC
+    0–20 seeds 2–4) +2.41 [+1.42, +3.26] and +2.85 [+1.27, +4.40]; 20 % and 10 % in the issue-13 note, session 23.
 
     Session 22 (after the lift of session 17, which lets a stopped controlled vehicle start at up to
     2 m/s²; 40 Salt Lake City intersections, peak, 100 %, paired with +10 g, 95 % bootstrap over
