@@ -14,7 +14,10 @@ intersections (2,000 draws, seed 0):
 3. the mean minimum TTC upstream with each intersection's conflicts reweighted to human's mix of closing-speed
    classes (what the mean would be had only the mix not changed).
 
-    .venv/bin/python docs/notes/issue-13-session24/upstream_ssm.py HUMAN_FOLDER CONTROLLER_FOLDER [...]
+    .venv/bin/python docs/notes/issue-13-session24/upstream_ssm.py [--place upstream|modeled|all] HUMAN_FOLDER CONTROLLER_FOLDER [...]
+
+`--place modeled` takes the conflicts on the modeled approach, junction and exit instead (ego segment set), `all`
+every conflict; the default is upstream.
 """
 from __future__ import annotations
 
@@ -49,14 +52,20 @@ def paired(counts: pl.DataFrame, runs: pl.DataFrame, controller: str, per_vehicl
 
 
 def main() -> None:
-    folders = [Path(item) for item in sys.argv[1:]]
+    arguments = sys.argv[1:]
+    place = "upstream"
+    if arguments[:1] == ["--place"]:
+        place, arguments = arguments[1], arguments[2:]
+    folders = [Path(item) for item in arguments]
     conflicts = pl.concat([pl.read_parquet(p) for f in folders for p in sorted(f.glob("conflicts_*.parquet"))], how="diagonal_relaxed")
     runs = pl.concat([pl.read_parquet(p) for f in folders for p in sorted(f.glob("runs_*.parquet"))], how="diagonal_relaxed")
-    up = (conflicts.filter(pl.col("ego_segment").is_null())
+    where = {"upstream": pl.col("ego_segment").is_null(), "modeled": pl.col("ego_segment").is_not_null(),
+             "all": pl.lit(True)}[place]
+    up = (conflicts.filter(where)
           .with_columns(pl.col("ttc_s").fill_nan(None), pl.col("speed_difference_mps").fill_nan(None))
           .filter(pl.col("ttc_s") <= 3.0))
     print(f"{runs['intersection'].n_unique()} intersections, seeds {sorted(runs['seed'].unique().to_list())}; "
-          "upstream conflicts (ego segment null, minimum TTC within 3 s)")
+          f"{place} conflicts (minimum TTC within 3 s; upstream: ego segment null)")
     for controller in [c for c in runs["controller"].unique(maintain_order=True).to_list() if c != "human"]:
         rng = np.random.default_rng(0)
         # Over the (intersection, seed) runs both have, as every paired figure below.
@@ -97,7 +106,7 @@ def main() -> None:
             raw=((pl.col("mc") * pl.col("nc")).sum() / pl.col("nc").sum()) - ((pl.col("mh") * pl.col("nh")).sum() / pl.col("nh").sum()),
             mix=((pl.col("mc") * pl.col("nh")).sum() / pl.col("nh").sum()) - ((pl.col("mh") * pl.col("nh")).sum() / pl.col("nh").sum())
         ).sort("intersection")
-        print(f"mean minimum TTC upstream, controller − human (per intersection, pooled seeds): as measured "
+        print(f"mean minimum TTC {place}, controller − human (per intersection, pooled seeds): as measured "
               f"{fmt(boot(per['raw'].to_numpy().astype(float), rng), 3)} s; at human's closing-speed mix "
               f"{fmt(boot(per['mix'].to_numpy().astype(float), rng), 3)} s")
         shares = classed.group_by("controller", "cls").len().with_columns(share=pl.col("len") / pl.col("len").sum().over("controller"))
