@@ -319,6 +319,22 @@ def choose(runs: pl.DataFrame, candidates: list[str], select_seeds: set[int] | N
             .group_by("intersection", maintain_order=True).agg(pl.col("controller").first().alias("chosen")))
 
 
+def chosen_runs(level_runs: pl.DataFrame, candidates: list[str], cross: bool) -> pl.DataFrame:
+    """The runs of one suite and adoption level (with ``human``'s) that score the zero-shot choice: per
+    intersection, the chosen controller's runs (:func:`choose`). In sample (``cross=False``) chosen on all the
+    seeds it is scored on; with ``cross`` the seeds are split in two halves (even / odd), each scored with the
+    choice ranked on the other half."""
+    seeds = sorted(set(level_runs["seed"].to_list()))
+    if cross:
+        halves = [{s for s in seeds if s % 2 == 0}, {s for s in seeds if s % 2 == 1}]
+        picks = [(choose(level_runs, candidates, halves[1 - k]), halves[k]) for k in (0, 1)]
+    else:
+        picks = [(choose(level_runs, candidates), set(seeds))]
+    return pl.concat([level_runs.filter(pl.col("seed").is_in(sorted(scored_seeds)))
+                      .join(choice, left_on=["intersection", "controller"], right_on=["intersection", "chosen"])
+                      for choice, scored_seeds in picks])
+
+
 def zero_shot(runs: pl.DataFrame, candidates: list[str], seed: int = 0, draws: int = 4000) -> pl.DataFrame:
     """E of the study's zero-shot choice (:func:`choose`) per suite and adoption level, 95 % bootstrap over
     intersections. ``e_pct``: chosen on the same seeds it is scored on (the study's in-sample choice);
@@ -333,16 +349,8 @@ def zero_shot(runs: pl.DataFrame, candidates: list[str], seed: int = 0, draws: i
         levels = sorted(set(mine.filter(pl.col("controller").is_in(candidates))["adoption"].drop_nulls().to_list()))
         for level in levels:
             level_runs = pl.concat([human, mine.filter(pl.col("controller").is_in(candidates) & (pl.col("adoption") == level))])
-            seeds = sorted(set(level_runs["seed"].to_list()))
-            halves = [{s for s in seeds if s % 2 == 0}, {s for s in seeds if s % 2 == 1}]
             chosen = choose(level_runs, candidates)
-            scored = []
-            for name, picks in (("all", [(chosen, set(seeds))]),
-                                ("cross", [(choose(level_runs, candidates, halves[1 - k]), halves[k]) for k in (0, 1)])):
-                parts = [level_runs.filter(pl.col("seed").is_in(sorted(scored_seeds)))
-                         .join(choice, left_on=["intersection", "controller"], right_on=["intersection", "chosen"])
-                         for choice, scored_seeds in picks]
-                scored.append((name, pl.concat(parts)))
+            scored = [(name, chosen_runs(level_runs, candidates, name == "cross")) for name in ("all", "cross")]
             row = {"suite": suite, "adoption": level, "candidates": ";".join(candidates)}
             for name, frame in scored:
                 common = frame.select("intersection", "seed").join(human.select("intersection", "seed"), on=["intersection", "seed"])

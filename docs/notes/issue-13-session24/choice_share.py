@@ -1,6 +1,6 @@
 """Share of the zero-shot choice's 100 % benefit reached at lower adoption, paired bootstrap (issue 13, session 24).
 
-The study's zero-shot choice (`scripts/measure_issue12.py`'s `choose`: per intersection the candidate of lowest
+The study's zero-shot choice (`scripts/measure_issue12.py`'s `choose` and `chosen_runs`: per intersection the candidate of lowest
 mean CO2 per vehicle that passes the throughput and upstream-wait constraints against human, else human) is made
 at each adoption level on its own runs. E = 1 − Σ CO2 per vehicle (chosen) / Σ (human) over the intersections'
 sums over seeds, as `zero_shot`. The share E(level) / E(100 %) resamples the same intersections at both levels
@@ -30,15 +30,7 @@ spec.loader.exec_module(measure)
 def chosen_sums(runs: pl.DataFrame, human: pl.DataFrame, candidates: list[str], level: float, cross: bool) -> pl.DataFrame:
     """Per intersection: Σ over seeds of the chosen controller's and of human's CO2 per vehicle."""
     level_runs = pl.concat([human, runs.filter(pl.col("controller").is_in(candidates) & (pl.col("adoption") == level))])
-    seeds = sorted(set(level_runs["seed"].to_list()))
-    if cross:
-        halves = [{s for s in seeds if s % 2 == 0}, {s for s in seeds if s % 2 == 1}]
-        picks = [(measure.choose(level_runs, candidates, halves[1 - k]), halves[k]) for k in (0, 1)]
-    else:
-        picks = [(measure.choose(level_runs, candidates), set(seeds))]
-    frame = pl.concat([level_runs.filter(pl.col("seed").is_in(sorted(s)))
-                       .join(choice, left_on=["intersection", "controller"], right_on=["intersection", "chosen"])
-                       for choice, s in picks])
+    frame = measure.chosen_runs(level_runs, candidates, cross)
     frame = frame.join(human.select("intersection", "seed", pl.col("co2_g_per_vehicle").alias("h")), on=["intersection", "seed"])
     return frame.group_by("intersection").agg(pl.col("co2_g_per_vehicle").sum().alias("c"), pl.col("h").sum())
 
