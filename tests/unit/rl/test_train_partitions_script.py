@@ -1,0 +1,43 @@
+"""``scripts/train_partitions.py``: the shipping rule and the selection file it keeps, against known answers."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+_SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "train_partitions.py"
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("train_partitions", _SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_policy_ships_only_when_its_interval_against_plan_reaches_zero(script):
+    assert script.ships({"minus_reference_high": 0.0})
+    assert script.ships({"minus_reference_high": 0.31})
+    assert not script.ships({"minus_reference_high": -0.01})
+    assert not script.ships({"minus_reference_high": float("nan")})  # an evaluation without completed vehicles
+    assert not script.ships({})
+
+
+def test_ship_adds_and_removes_a_partition_per_variant_and_keeps_the_others(script, tmp_path):
+    from ecorust.rl.controller import shipped_partitions
+
+    (tmp_path / "selection.json").write_text(json.dumps({"pi1": ["adoption100-lanes1-phases1"], "pi2": []}))
+    script.ship("adoption10-lanes1-phases1", tmp_path, {"pi1": True, "pi2": True})
+    assert shipped_partitions(tmp_path) == {"pi1": ["adoption10-lanes1-phases1", "adoption100-lanes1-phases1"],
+                                            "pi2": ["adoption10-lanes1-phases1"]}
+    script.ship("adoption100-lanes1-phases1", tmp_path, {"pi1": False, "pi2": False})
+    assert shipped_partitions(tmp_path) == {"pi1": ["adoption10-lanes1-phases1"], "pi2": ["adoption10-lanes1-phases1"]}
+    # No selection file yet: it is created.
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    script.ship("adoption20-lanes2-phases1", fresh, {"pi1": False, "pi2": True})
+    assert shipped_partitions(fresh) == {"pi1": [], "pi2": ["adoption20-lanes2-phases1"]}
