@@ -21,6 +21,19 @@ INTERSECTIONZOO = Path(
     os.environ.get("ECORUST_INTERSECTIONZOO", REPO.parent / "shared" / "reference" / "intersectionzoo")
 )
 
+def _load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def load_script():
+    """``load_script(name)`` imports ``scripts/<name>.py`` (the command-line scripts are not a package)."""
+    return _load_script
+
+
 settings.register_profile("fast", max_examples=25, deadline=None)
 settings.register_profile("slow", max_examples=300, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fast"))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import tomllib
 from pathlib import Path
 
@@ -14,11 +13,8 @@ FOLDER = REPO / "data" / "sample-city"
 
 
 @pytest.fixture(scope="module")
-def generated() -> dict[str, pl.DataFrame]:
-    spec = importlib.util.spec_from_file_location("make_sample_city", REPO / "scripts" / "make_sample_city.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.build(20261213)
+def generated(load_script) -> dict[str, pl.DataFrame]:
+    return load_script("make_sample_city").build(20261213)
 
 
 @pytest.mark.parametrize("name", ["approaches", "road_graph", "aadt_counts", "aadt_truth"])

@@ -2,22 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import polars as pl
 import pytest
 
-_SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "measure_issue12.py"
-
 
 @pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("measure_issue12", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def script(load_script):
+    return load_script("measure_issue12")
 
 
 def _runs(values: dict[str, dict[tuple[str, int], float]]) -> pl.DataFrame:
