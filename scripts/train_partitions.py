@@ -144,8 +144,9 @@ def report(policies: Path) -> None:
     import polars as pl
 
     print("| partition | variant | trained | updates | agent-steps | wall min | held-out runs | human g/veh | GLOSA % | "
-          "`plan` % | policy % [95 %] | minus `plan`, points [95 %] | throughput vs human % | in `policy:auto` |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "`plan` % | policy % [95 %] | minus `plan`, points [95 %] | throughput vs human % | correction, mean (p99) m/s² | "
+          "in `policy:auto` |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for record in sorted(policies.glob("*/evaluation.json"), key=lambda p: partition_id(p.parent.name)):
         result = json.loads(record.read_text())
         rows = result["controllers"]
@@ -154,13 +155,31 @@ def report(policies: Path) -> None:
         for variant in ("pi1", "pi2"):
             trained = json.loads((record.parent / variant / "train.json").read_text())
             row = rows[variant]
+            mean, p99 = correction(record.parent / variant)
             how = "warm-started from " + trained["init_from"].split("/")[0] if trained.get("init_from") else "from scratch"
             print(f"| {record.parent.name} | {variant} | {how} | {trained['updates']} | {trained['agent_steps']:,} | "
                   f"{trained['wall_min']} | {len(result['environments'])} × {result['seeds']} × {result['horizon_steps']} | "
                   f"{human:.1f} | {rows['glosa']['co2_cut_pct']:.2f} | {rows['plan']['co2_cut_pct']:.2f} | "
                   f"{row['co2_cut_pct']:.2f} [{row['co2_cut_low']:.2f}, {row['co2_cut_high']:.2f}] | "
                   f"{row['minus_reference_pts']:+.2f} [{row['minus_reference_low']:+.2f}, {row['minus_reference_high']:+.2f}] | "
-                  f"{row['throughput_pct']:+.2f} | {'yes' if result['shipped'][variant] else 'no: `plan`'} |")
+                  f"{row['throughput_pct']:+.2f} | {mean:.3f} ({p99:.3f}) | {'yes' if result['shipped'][variant] else 'no: `plan`'} |")
+
+
+def correction(folder: Path, samples: int = 20_000) -> tuple[float, float]:
+    """Mean and 99th percentile of |the network's correction| (m/s²) on observations drawn uniformly inside the
+    policy's observation bounds (seed 0): how far the network has moved from a zero residual, not what it does on
+    the road (the measure of the README's 2026-12-23 table)."""
+    import numpy as np
+
+    from ecorust.rl.policy import Policy
+
+    policy = Policy.load(folder)
+    bounds = np.asarray(policy.metadata["observation"]["bounds"], dtype=float)
+    obs = np.random.default_rng(0).uniform(bounds[:, 0], bounds[:, 1], size=(samples, len(bounds))).astype(np.float32)
+    u = np.clip(policy.mean(obs)[:, 0], -1.0, 1.0)
+    action = policy.metadata["action"]
+    accel = np.abs(np.where(u >= 0.0, u * float(action["max_accel_mps2"]), u * float(action["max_decel_mps2"])))
+    return float(accel.mean()), float(np.percentile(accel, 99))
 
 
 def partition_id(name: str) -> int:
@@ -176,7 +195,7 @@ def main() -> None:
                         help="adoption levels (%%); 100 first: the others are warm-started from it")
     parser.add_argument("--updates", type=int, default=120, help="PPO updates at 100 %% (critic warm-up 20)")
     parser.add_argument("--fine-updates", type=int, default=30, help="PPO updates of a fine-tune (critic warm-up 10)")
-    parser.add_argument("--seeds", type=int, default=2, help="seeds per held-out environment")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per held-out environment")
     parser.add_argument("--environments", type=int, default=20)
     parser.add_argument("--horizon", type=int, default=1500, help="measured steps per evaluation run")
     parser.add_argument("--workers", type=int, default=2)
