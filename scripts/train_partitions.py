@@ -38,7 +38,7 @@ POLICIES = ROOT / "data" / "policies"
 CLASS_ORDER = ("lanes1-phases1", "lanes2-phases1", "lanes2-phases2+", "lanes4+", "lanes3-phases1",
                "lanes3-phases2+", "lanes1-phases2+")
 ADOPTIONS = (100, 50, 20, 10)
-COMMON = ["--workers", "2", "--rollout-steps", "256", "--horizon", "600", "--residual-on", "plan",
+COMMON = ["--rollout-steps", "256", "--horizon", "600", "--residual-on", "plan",
           "--initial-log-std", "-2", "--learning-rate", "3e-4", "--minibatches", "4",
           "--hidden-layers", "2", "--hidden-size", "64"]
 EXPORTED = ("policy.safetensors", "policy.json", "log.csv")  # and train.json (below)
@@ -49,16 +49,20 @@ def log(message: str) -> None:
 
 
 def train(partition: str, variant: str, runs: Path, policies: Path, updates: int, warmup: int,
-          init_from: Path | None, force: bool) -> dict:
-    """One ``ecorust train`` run into ``runs/<partition>/<variant>``; its exported files copied to data/policies."""
+          init_from: Path | None, workers: int, force: bool) -> dict:
+    """One ``ecorust train`` run into ``runs/<partition>/<variant>``; its exported files copied to data/policies.
+
+    Done (and skipped) when the shipped copy has its ``train.json``: the run folders are not shipped, so a fresh
+    checkout resumes from what ``data/policies`` holds."""
     out = runs / partition / variant
-    record = out / "train.json"
-    if record.is_file() and not force:
-        return json.loads(record.read_text())
+    shipped = policies / partition / variant
+    if (shipped / "train.json").is_file() and not force:
+        return json.loads((shipped / "train.json").read_text())
     if out.exists():
         shutil.rmtree(out)
     command = [str(ROOT / ".venv" / "bin" / "ecorust"), "train", "--partition", partition, "--variant", variant,
-               "--output", str(out), "--updates", str(updates), "--critic-warmup", str(warmup), *COMMON]
+               "--output", str(out), "--updates", str(updates), "--critic-warmup", str(warmup),
+               "--workers", str(workers), *COMMON]
     if init_from is not None:
         command += ["--init-from", str(init_from)]
     log(f"train {partition}/{variant}: {' '.join(command[1:])}")
@@ -66,7 +70,6 @@ def train(partition: str, variant: str, runs: Path, policies: Path, updates: int
     subprocess.run(command, check=True, cwd=ROOT)
     wall = time.perf_counter() - start
     meta = json.loads((out / "policy.json").read_text())
-    shipped = policies / partition / variant
     if shipped.exists():
         shutil.rmtree(shipped)
     shipped.mkdir(parents=True)
@@ -77,7 +80,7 @@ def train(partition: str, variant: str, runs: Path, policies: Path, updates: int
               "env_steps": (meta.get("training") or {}).get("env_steps"), "wall_min": round(wall / 60, 1),
               "init_from": str(init_from.relative_to(runs)) if init_from else None}
     kept = json.dumps({k: v for k, v in result.items() if k != "fresh"}, indent=2)
-    record.write_text(kept)
+    (out / "train.json").write_text(kept)
     (shipped / "train.json").write_text(kept)  # the command, steps and wall time, shipped beside the policy
     log(f"trained {partition}/{variant} in {wall / 60:.1f} min")
     return result
@@ -227,10 +230,13 @@ def main() -> None:
                 if over():
                     sys.exit(0)
                 base = None if adoption == 100 else args.runs / f"adoption100-{name}" / variant / "checkpoint.pt"
-                if base is not None and not base.is_file():
-                    raise SystemExit(f"{base}: the 100 % run of `{name}` is missing; train adoption 100 first")
+                done = (args.policies / partition / variant / "train.json").is_file() and not args.force
+                if base is not None and not base.is_file() and not done:
+                    raise SystemExit(f"{base}: the checkpoint of the 100 % run of `{name}` is missing (checkpoints "
+                                     f"are not shipped): point --runs at its run folders, or retrain the class with "
+                                     f"--force")
                 fresh |= train(partition, variant, args.runs, args.policies, args.fine_updates if base else args.updates,
-                               10 if base else 20, base, args.force).get("fresh", False)
+                               10 if base else 20, base, args.workers, args.force).get("fresh", False)
             if over():
                 sys.exit(0)
             result = evaluate(partition, args.policies, args.seeds, args.environments, args.horizon, args.workers,
