@@ -457,7 +457,7 @@ def main() -> None:
             pairs.append((a.strip(), b.strip()))
     if args.combine:
         folders = [Path(item) for item in args.combine.split(",")]
-        runs = unique_runs(pl.concat([pl.read_parquet(folder / "runs.parquet") for folder in folders], how="diagonal_relaxed"))
+        runs = combined_runs(folders)
         held = [pl.read_parquet(folder / "ceilings.parquet") for folder in folders if (folder / "ceilings.parquet").exists()]
         ceilings = pl.concat(held) if held else pl.DataFrame()
         optima = [pl.read_parquet(folder / "optimum.parquet") for folder in folders if (folder / "optimum.parquet").exists()]
@@ -496,6 +496,11 @@ def main() -> None:
     ceilings = pl.concat(all_ceilings) if all_ceilings else pl.DataFrame()
     report(runs, ceilings, args.out, names[0], pl.concat(all_optima, how="diagonal_relaxed") if all_optima else None,
            pairs, candidates)
+
+
+def combined_runs(folders: list[Path]) -> pl.DataFrame:
+    """The ``runs.parquet`` of several output folders as one table, one row per run × suite (:func:`unique_runs`)."""
+    return unique_runs(pl.concat([pl.read_parquet(Path(folder) / "runs.parquet") for folder in folders], how="diagonal_relaxed"))
 
 
 def unique_runs(runs: pl.DataFrame) -> pl.DataFrame:

@@ -150,7 +150,9 @@ def report(policies: Path) -> None:
           "`plan` % | policy % [95 %] | minus `plan`, points [95 %] | throughput vs human % | correction, mean (p99) m/s² | "
           "in `policy:auto` |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for record in sorted(policies.glob("*/evaluation.json"), key=lambda p: partition_id(p.parent.name)):
+    from ecorust.rl.env import _resolve_partition
+
+    for record in sorted(policies.glob("*/evaluation.json"), key=lambda p: _resolve_partition(p.parent.name)):
         result = json.loads(record.read_text())
         rows = result["controllers"]
         frame = pl.read_csv(record.parent / "evaluation.csv")
@@ -175,20 +177,13 @@ def correction(folder: Path, samples: int = 20_000) -> tuple[float, float]:
     import numpy as np
 
     from ecorust.rl.policy import Policy
+    from ecorust.rl.residual import action_to_accel
 
     policy = Policy.load(folder)
     bounds = np.asarray(policy.metadata["observation"]["bounds"], dtype=float)
     obs = np.random.default_rng(0).uniform(bounds[:, 0], bounds[:, 1], size=(samples, len(bounds))).astype(np.float32)
-    u = np.clip(policy.mean(obs)[:, 0], -1.0, 1.0)
-    action = policy.metadata["action"]
-    accel = np.abs(np.where(u >= 0.0, u * float(action["max_accel_mps2"]), u * float(action["max_decel_mps2"])))
+    accel = np.abs(action_to_accel(policy.mean(obs)[:, 0]))  # the correction a residual policy adds to `plan`
     return float(accel.mean()), float(np.percentile(accel, 99))
-
-
-def partition_id(name: str) -> int:
-    from ecorust.scenarios.partitioning import partition_name
-
-    return next(i for i in range(28) if partition_name(i) == name)
 
 
 def main() -> None:

@@ -43,8 +43,7 @@ def main() -> None:
     parser.add_argument("--suites", default="neuralmoves,study")
     args = parser.parse_args()
     folders = [Path(item) for item in args.combine.split(",")]
-    runs = measure.with_adoption(measure.unique_runs(pl.concat([pl.read_parquet(f / "runs.parquet") for f in folders],
-                                                               how="diagonal_relaxed")))
+    runs = measure.with_adoption(measure.combined_runs(folders))
     # Failed runs (no CO2) are left out; `choose` never picks them either.
     runs = runs.filter(~pl.col("failed").fill_null(False))
     candidates = [c.strip() for c in args.select.split(";") if c.strip()]

@@ -53,8 +53,7 @@ def main() -> None:
     parser.add_argument("--suites", default="neuralmoves,study")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
-    runs = measure.with_adoption(measure.unique_runs(pl.concat(
-        [pl.read_parquet(ROOT / f / "runs.parquet") for f in args.combine.split(",")], how="diagonal_relaxed")))
+    runs = measure.with_adoption(measure.combined_runs([ROOT / f for f in args.combine.split(",")]))
     runs = runs.filter(~pl.col("failed").fill_null(False))
     candidates = [c for c in args.select.split(";") if c]
     sources: dict[tuple[float, str], list[Path]] = {}
