@@ -146,8 +146,8 @@ def report(policies: Path) -> None:
     """The README table: per partition and variant, its training and its held-out evaluation."""
     import polars as pl
 
-    print("| partition | variant | trained | updates | agent-steps | wall min | held-out runs | human g/veh | GLOSA % | "
-          "`plan` % | policy % [95 %] | minus `plan`, points [95 %] | throughput vs human % | correction, mean (p99) m/s² | "
+    print("| partition | variant | trained | updates | agent-steps | wall min | held-out runs | human g/veh | GLOSA % [95 %] | "
+          "`plan` % [95 %] | policy % [95 %] | minus `plan`, points [95 %] | throughput vs human % | correction, mean (p99) m/s² | "
           "in `policy:auto` |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     from ecorust.rl.env import _resolve_partition
@@ -164,10 +164,15 @@ def report(policies: Path) -> None:
             how = "warm-started from " + trained["init_from"].split("/")[0] if trained.get("init_from") else "from scratch"
             print(f"| {record.parent.name} | {variant} | {how} | {trained['updates']} | {trained['agent_steps']:,} | "
                   f"{trained['wall_min']} | {len(result['environments'])} × {result['seeds']} × {result['horizon_steps']} | "
-                  f"{human:.1f} | {rows['glosa']['co2_cut_pct']:.2f} | {rows['plan']['co2_cut_pct']:.2f} | "
-                  f"{row['co2_cut_pct']:.2f} [{row['co2_cut_low']:.2f}, {row['co2_cut_high']:.2f}] | "
+                  f"{human:.1f} | {cut(rows['glosa'])} | {cut(rows['plan'])} | "
+                  f"{cut(row)} | "
                   f"{row['minus_reference_pts']:+.2f} [{row['minus_reference_low']:+.2f}, {row['minus_reference_high']:+.2f}] | "
                   f"{row['throughput_pct']:+.2f} | {mean:.3f} ({p99:.3f}) | {'yes' if result['shipped'][variant] else 'no: `plan`'} |")
+
+
+def cut(row: dict) -> str:
+    """A controller's CO2 cut against human with its 95 % interval, as the README table prints it."""
+    return f"{row['co2_cut_pct']:.2f} [{row['co2_cut_low']:.2f}, {row['co2_cut_high']:.2f}]"
 
 
 def correction(folder: Path, samples: int = 20_000) -> tuple[float, float]:
