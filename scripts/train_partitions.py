@@ -75,15 +75,41 @@ def train(partition: str, variant: str, runs: Path, policies: Path, updates: int
     shipped.mkdir(parents=True)
     for name in EXPORTED:
         shutil.copy2(out / name, shipped / name)
-    result = {"fresh": True, "command": "ecorust train " + " ".join(command[2:]).replace(str(runs), "RUNS"), "updates": updates,
+    result = {"fresh": True, "command": "ecorust train " + " ".join(command[2:]).replace(str(runs), "RUNS")
+              .replace(str(ROOT) + "/", ""), "updates": updates,
               "agent_steps": (meta.get("training") or {}).get("agent_steps"),
               "env_steps": (meta.get("training") or {}).get("env_steps"), "wall_min": round(wall / 60, 1),
-              "init_from": str(init_from.relative_to(runs)) if init_from else None}
+              "init_from": _relative(init_from, runs) if init_from else None}
     kept = json.dumps({k: v for k, v in result.items() if k != "fresh"}, indent=2)
     (out / "train.json").write_text(kept)
     (shipped / "train.json").write_text(kept)  # the command, steps and wall time, shipped beside the policy
     log(f"trained {partition}/{variant} in {wall / 60:.1f} min")
     return result
+
+
+def _relative(path: Path, runs: Path) -> str:
+    """``path`` as train.json records it: relative to the run folders, else to the repository."""
+    for base in (runs, ROOT):
+        try:
+            return str(path.resolve().relative_to(base.resolve()))
+        except ValueError:
+            continue
+    return str(path)
+
+
+def warm_start_source(name: str, variant: str, runs: Path, policies: Path) -> Path:
+    """What a fine-tune of class ``name`` starts from: the 100 % run's ``checkpoint.pt`` (actor and critic) when
+    its run folder is here, else the shipped 100 % policy (its actor; the critic starts fresh and learns in the
+    fine-tune's critic warm-up) — so a fine-tune can be redone from a clean checkout."""
+    checkpoint = runs / f"adoption100-{name}" / variant / "checkpoint.pt"
+    if checkpoint.is_file():
+        return checkpoint
+    shipped = policies / f"adoption100-{name}" / variant
+    if (shipped / "policy.safetensors").is_file():
+        log(f"{checkpoint} is missing: warm-starting from the shipped actor {shipped} (fresh critic)")
+        return shipped
+    raise SystemExit(f"{checkpoint}: neither the checkpoint nor the shipped policy ({shipped}) of the 100 % run of "
+                     f"`{name}` is here: train its 100 % partition first")
 
 
 def evaluate(partition: str, policies: Path, seeds: int, environments: int, horizon: int, workers: int,
@@ -229,12 +255,10 @@ def main() -> None:
             for variant in ("pi1", "pi2"):
                 if over():
                     sys.exit(0)
-                base = None if adoption == 100 else args.runs / f"adoption100-{name}" / variant / "checkpoint.pt"
                 done = (args.policies / partition / variant / "train.json").is_file() and not args.force
-                if base is not None and not base.is_file() and not done:
-                    raise SystemExit(f"{base}: the checkpoint of the 100 % run of `{name}` is missing (checkpoints "
-                                     f"are not shipped): point --runs at its run folders, or retrain the class with "
-                                     f"--force")
+                base = None if adoption == 100 else (args.runs / f"adoption100-{name}" / variant / "checkpoint.pt"
+                                                     if done else warm_start_source(name, variant, args.runs,
+                                                                                    args.policies))
                 fresh |= train(partition, variant, args.runs, args.policies, args.fine_updates if base else args.updates,
                                10 if base else 20, base, args.workers, args.force).get("fresh", False)
             if over():

@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--teacher-steps", type=int, default=2000, help="vector steps of teacher rollouts (default 2000)")
     parser.add_argument("--teacher-epochs", type=int, default=30, help="epochs of the behaviour-cloning fit (default 30)")
     parser.add_argument("--resume", action="store_true", help="continue from --output/checkpoint.pt")
-    parser.add_argument("--init-from", type=Path, help="warm start: a checkpoint.pt whose networks start the run")
+    parser.add_argument("--init-from", type=Path, help="warm start: a checkpoint.pt whose networks start the run, or an exported policy folder whose actor does (the critic starts fresh: give --critic-warmup)")
     parser.add_argument("--yes", action="store_true", help="with --all: start without asking after the estimate")
     parser.set_defaults(handler=_train)
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from ecorust.exceptions import ConfigError
 
-__all__ = ["PPOConfig", "ActorCritic", "compute_gae", "train", "TrainResult", "LOG_COLUMNS"]
+__all__ = ["PPOConfig", "ActorCritic", "compute_gae", "train", "warm_start", "TrainResult", "LOG_COLUMNS"]
 
 logger = logging.getLogger(__name__)
 
@@ -310,6 +310,50 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ModelError(f"`{path}` is not a weights-only ecorust checkpoint (refused; nothing in it was executed): {error}") from error
 
 
+def warm_start(model: Any, init_from: str | os.PathLike[str]) -> str:
+    """Load the networks that start a run (a warm start) into ``model``; returns what was loaded.
+
+    ``init_from`` is either a run's ``checkpoint.pt`` (actor and critic are loaded) or an exported policy
+    (a folder with ``policy.safetensors`` + ``policy.json``, or either file): then only the actor and its
+    log-std are loaded and the critic keeps its fresh initialisation — which is what a critic warm-up
+    (``PPOConfig.critic_warmup``) is for, so a shipped policy can be fine-tuned without its run folder.
+    Raises :class:`ConfigError` when the path holds neither, or the networks' shapes differ.
+    """
+    import torch
+
+    path = Path(init_from)
+    if path.is_file() and path.suffix not in (".json", ".safetensors"):
+        model.load_state_dict(load_checkpoint(path)["model"])
+        return "checkpoint"
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    from ecorust.rl.policy import _paths
+
+    weights_path, metadata_path = _paths(path)
+    if not weights_path.is_file():
+        raise ConfigError(f"cannot warm-start from `{init_from}`: neither a checkpoint (`checkpoint.pt`) nor a "
+                          f"policy folder (no `{weights_path}`)")
+    try:
+        tensors = load_file(str(weights_path))
+    except (SafetensorError, OSError) as error:
+        raise ConfigError(f"cannot warm-start: cannot read policy weights `{weights_path}`: {error}") from error
+    linear = [m for m in model.actor if isinstance(m, torch.nn.Linear)]
+    expected = {f"actor.{i}.{kind}": tuple(getattr(layer, kind).shape) for i, layer in enumerate(linear)
+                for kind in ("weight", "bias")}
+    expected["log_std"] = tuple(model.log_std.shape)
+    got = {name: tuple(array.shape) for name, array in tensors.items()}
+    if got != expected:
+        raise ConfigError(f"cannot warm-start from `{weights_path}`: its actor {sorted(got.items())} differs from "
+                          f"this run's {sorted(expected.items())} (observation size or network width)")
+    with torch.no_grad():
+        for i, layer in enumerate(linear):
+            layer.weight.copy_(torch.from_numpy(tensors[f"actor.{i}.weight"]))
+            layer.bias.copy_(torch.from_numpy(tensors[f"actor.{i}.bias"]))
+        model.log_std.copy_(torch.from_numpy(tensors["log_std"]))
+    return "policy"
+
+
 def _save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     import torch
 
@@ -345,8 +389,9 @@ def train(
     metadata
         Extra JSON-ready information stored in ``config.json`` and the checkpoint.
     init_from
-        A checkpoint of another run whose networks (not optimizer, not counters) start this one
-        (warm start); ignored when resuming.
+        A checkpoint of another run whose networks (not optimizer, not counters) start this one, or an
+        exported policy whose actor does (the critic starts fresh): see :func:`warm_start`. Ignored when
+        resuming.
 
     Returns
     -------
@@ -385,9 +430,7 @@ def train(
         optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate, betas=config.adam_betas, eps=1e-5)
         kl_coef = config.kl_coef
         if init_from is not None and state is None:
-            if not Path(init_from).is_file():
-                raise ConfigError(f"cannot warm-start: no checkpoint at `{init_from}`")
-            model.load_state_dict(load_checkpoint(init_from)["model"])
+            warm_start(model, init_from)
         if state is not None:
             model.load_state_dict(state["model"])
             optimizer.load_state_dict(state["optimizer"])

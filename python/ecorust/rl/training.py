@@ -162,7 +162,8 @@ def train_policy(
         Per-update callback (see :func:`ecorust.rl.ppo.train`).
     init_from
         A checkpoint (``checkpoint.pt``) whose networks start this run (warm start, e.g. from
-        the 100 % adoption policy); ignored on resume.
+        the 100 % adoption policy), or an exported policy folder whose actor does (the critic starts
+        fresh; see :func:`ecorust.rl.ppo.warm_start`); ignored on resume.
     teacher, teacher_steps, teacher_epochs
         Warm start by behaviour cloning (:func:`ecorust.rl.teacher.behaviour_clone`): roll the
         teacher (``anticipate``) out for ``teacher_steps`` vector steps in the training

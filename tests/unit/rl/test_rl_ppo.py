@@ -168,3 +168,33 @@ def test_rl_ppo_critic_warmup_keeps_the_actor_and_fits_the_critic(tmp_path):
     assert not torch.equal(later.model.state_dict()["actor.0.weight"], start.state_dict()["actor.0.weight"])
     with pytest.raises(ConfigError, match="critic_warmup_updates"):
         PPOConfig(critic_warmup_updates=-1).validate()
+
+
+def test_rl_ppo_warm_start_from_an_exported_policy_loads_its_actor_and_keeps_a_fresh_critic(tmp_path):
+    """A shipped policy (actor only) starts a fine-tune: actor and log-std exactly as exported, critic fresh;
+    a policy of another width, or a path holding nothing, is a ConfigError naming it."""
+    from ecorust.rl.policy import export_policy
+    from ecorust.rl.ppo import ActorCritic, warm_start
+
+    config = PPOConfig(updates=2, rollout_steps=16, hidden_layers=1, hidden_size=16, seed=4)
+    make = partial(_make_toy, horizon=40, envs=2)
+    trained = train(make, config, tmp_path / "base").model
+    export_policy(trained, tmp_path / "policy", {"observation": {}, "action": {}})
+    torch.manual_seed(9)
+    fresh = ActorCritic(5, 5, config)
+    critic_before = {k: v.clone() for k, v in fresh.state_dict().items() if k.startswith("critic.")}
+    assert warm_start(fresh, tmp_path / "policy") == "policy"
+    for name, value in fresh.state_dict().items():
+        expected = critic_before[name] if name.startswith("critic.") else trained.state_dict()[name]
+        assert torch.equal(value, expected), name
+    # Through train(): with every update a critic warm-up update, the actor stays the exported one.
+    tuned = train(make, PPOConfig(**{**config.to_dict(), "updates": 1, "critic_warmup_updates": 1,
+                                     "adam_betas": config.adam_betas}),
+                  tmp_path / "tune", init_from=tmp_path / "policy" / "policy.json").model
+    assert torch.equal(tuned.actor[0].weight, trained.actor[0].weight)
+    assert torch.equal(tuned.log_std, trained.log_std)
+    wide = ActorCritic(5, 5, PPOConfig(hidden_layers=1, hidden_size=32))
+    with pytest.raises(ConfigError, match="differs"):
+        warm_start(wide, tmp_path / "policy")
+    with pytest.raises(ConfigError, match="neither a checkpoint"):
+        warm_start(fresh, tmp_path / "nothing")

@@ -34,3 +34,18 @@ def test_ship_adds_and_removes_a_partition_per_variant_and_keeps_the_others(scri
     fresh.mkdir()
     script.ship("adoption20-lanes2-phases1", fresh, {"pi1": False, "pi2": True})
     assert shipped_partitions(fresh) == {"pi1": [], "pi2": ["adoption20-lanes2-phases1"]}
+
+
+def test_a_fine_tune_starts_from_the_checkpoint_else_the_shipped_policy_else_stops(script, tmp_path):
+    runs, policies = tmp_path / "runs", tmp_path / "policies"
+    shipped = policies / "adoption100-lanes4+" / "pi2"
+    with pytest.raises(SystemExit, match="train its 100 % partition first"):
+        script.warm_start_source("lanes4+", "pi2", runs, policies)
+    shipped.mkdir(parents=True)
+    (shipped / "policy.safetensors").write_bytes(b"")
+    assert script.warm_start_source("lanes4+", "pi2", runs, policies) == shipped
+    checkpoint = runs / "adoption100-lanes4+" / "pi2" / "checkpoint.pt"
+    checkpoint.parent.mkdir(parents=True)
+    checkpoint.write_bytes(b"")
+    assert script.warm_start_source("lanes4+", "pi2", runs, policies) == checkpoint
+    assert script._relative(checkpoint, runs) == "adoption100-lanes4+/pi2/checkpoint.pt"
