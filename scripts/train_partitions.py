@@ -187,13 +187,22 @@ def report(policies: Path) -> None:
             trained = json.loads((record.parent / variant / "train.json").read_text())
             row = rows[variant]
             mean, p99 = correction(record.parent / variant)
-            how = "warm-started from " + trained["init_from"].split("/")[0] if trained.get("init_from") else "from scratch"
+            how = warm_start_label(trained.get("init_from"))
             print(f"| {record.parent.name} | {variant} | {how} | {trained['updates']} | {trained['agent_steps']:,} | "
                   f"{trained['wall_min']} | {len(result['environments'])} × {result['seeds']} × {result['horizon_steps']} | "
                   f"{human:.1f} | {cut(rows['glosa'])} | {cut(rows['plan'])} | "
                   f"{cut(row)} | "
                   f"{row['minus_reference_pts']:+.2f} [{row['minus_reference_low']:+.2f}, {row['minus_reference_high']:+.2f}] | "
                   f"{row['throughput_pct']:+.2f} | {mean:.3f} ({p99:.3f}) | {'yes' if result['shipped'][variant] else 'no: `plan`'} |")
+
+
+def warm_start_label(init_from: str | None) -> str:
+    """How a policy started, as the README table prints it: from scratch, or from a 100 % run's checkpoint or
+    its shipped actor (a fresh critic)."""
+    if not init_from:
+        return "from scratch"
+    source = next((part for part in Path(init_from).parts if part.startswith("adoption")), init_from)
+    return f"warm-started from {source}" + ("" if init_from.endswith(".pt") else " (shipped actor, fresh critic)")
 
 
 def cut(row: dict) -> str:

@@ -16,7 +16,8 @@ Run from the repository root (about 30 min on 2 cores for 40 intersections × 2 
 
     .venv/bin/python docs/notes/issue-13-session22/ssm_conflicts.py --seeds 2 --workers 2
 
-`--adoption A` (session 24) runs the controllers at that share of controlled vehicles (default 1).
+`--adoption A` (session 24) runs the controllers at that share of controlled vehicles (default 1); `--first-seed S`
+(session 26) starts the seeds at S (default 0).
 """
 from __future__ import annotations
 
@@ -48,6 +49,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--intersections", default=",".join(str(i) for i in range(40)))
     parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="seeds --first-seed … --first-seed + --seeds − 1 (session 26: held-out SSM seeds)")
     parser.add_argument("--controllers", default="human;plan;brisk")
     parser.add_argument("--hour", default="peak")
     parser.add_argument("--horizon", type=int, default=1500)
@@ -65,7 +68,7 @@ def main() -> None:
             continue
         scenario = dataset_scenario("salt-lake-city", intersection, hour=args.hour, penetration=args.adoption,
                                     horizon_steps=args.horizon)
-        tasks = [(scenario, controller, seed) for controller in controllers for seed in range(args.seeds)]
+        tasks = [(scenario, controller, seed) for controller in controllers for seed in range(args.first_seed, args.first_seed + args.seeds)]
         results = run_many(tasks, workers=args.workers, safety=True, score_emissions=False)
         frames, runs = [], []
         for result in results:

@@ -11,6 +11,7 @@ at i, relabelled `choice` (human's own runs where human was chosen), beside huma
 
 SSM folders of the candidates (`--folders`, one `LEVEL|CANDIDATE=FOLDER[+FOLDER]` per item, `;`-separated) default
 to the runs of sessions 22–25; human's are `/tmp/ssm_human` (the human rows of `../issue-13-session22/ssm/`).
+`--chosen CSV` (session 26) assembles a given choice instead (e.g. the safety-constrained one, on held-out seeds).
 """
 from __future__ import annotations
 
@@ -51,6 +52,9 @@ def main() -> None:
     parser.add_argument("--folders", default=FOLDERS)
     parser.add_argument("--human", type=Path, default=Path("/tmp/ssm_human"))
     parser.add_argument("--suites", default="neuralmoves,study")
+    parser.add_argument("--chosen", type=Path,
+                        help="a choice to assemble instead of computing it (columns suite, adoption, intersection, "
+                             "chosen; session 26's `safe_choice.py` writes one)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     runs = measure.with_adoption(measure.combined_runs([ROOT / f for f in args.combine.split(",")]))
@@ -67,7 +71,14 @@ def main() -> None:
         human = mine.filter(pl.col("controller") == "human")
         for level in sorted({lv for lv, _ in sources}, reverse=True):
             level_runs = pl.concat([human, mine.filter(pl.col("controller").is_in(candidates) & (pl.col("adoption") == level))])
-            choice = measure.choose(level_runs, candidates).sort("intersection")
+            if args.chosen is not None:
+                given = pl.read_csv(args.chosen, schema_overrides={"intersection": pl.String})
+                choice = given.filter((pl.col("suite") == suite) & (pl.col("adoption") == level)).select(
+                    "intersection", "chosen").sort(pl.col("intersection").cast(pl.Int64))
+                if not choice.height:
+                    raise SystemExit(f"{args.chosen}: no choice for suite {suite} at adoption {level:g}")
+            else:
+                choice = measure.choose(level_runs, candidates).sort("intersection")
             out = args.out / f"{suite}_{level:g}"
             out.mkdir(parents=True, exist_ok=True)
             for intersection, chosen in choice.select(pl.col("intersection").cast(pl.String), "chosen").iter_rows():

@@ -49,3 +49,7 @@ def test_a_fine_tune_starts_from_the_checkpoint_else_the_shipped_policy_else_sto
     checkpoint.write_bytes(b"")
     assert script.warm_start_source("lanes4+", "pi2", runs, policies) == checkpoint
     assert script._relative(checkpoint, runs) == "adoption100-lanes4+/pi2/checkpoint.pt"
+    assert script.warm_start_label(None) == "from scratch"
+    assert script.warm_start_label("adoption100-lanes4+/pi2/checkpoint.pt") == "warm-started from adoption100-lanes4+"
+    assert script.warm_start_label("data/policies/adoption100-lanes4+/pi2") == (
+        "warm-started from adoption100-lanes4+ (shipped actor, fresh critic)")
