@@ -60,6 +60,23 @@ def test_metrics_are_sane(human_run):
     assert frame.height == 1 and "co2_g_per_vehicle__default" in frame.columns
 
 
+def test_conflicts_count_each_conflict_once_though_the_device_logs_it_for_both_vehicles(human_run):
+    """Every vehicle carries an SSM device, so SUMO logs a conflict once per vehicle: the raw records come in
+    mirror pairs, and the `conflicts` / `ttc_severe` metrics count the distinct (vehicle pair, begin) once."""
+    from collections import Counter
+
+    from ecorust.sumo.metrics import SEVERE_TTC_S
+
+    records = human_run.conflicts
+    assert records is not None and records.height > 0
+    pairs = Counter((min(e, f), max(e, f), b) for e, f, b in records.select("ego", "foe", "begin").iter_rows())
+    assert max(pairs.values()) <= 2 and sum(n == 2 for n in pairs.values()) > 0.9 * len(pairs)
+    assert human_run.metrics["conflicts"] == len(pairs)
+    severe = {(min(e, f), max(e, f), b) for e, f, b, ttc in records.select("ego", "foe", "begin", "ttc_s").iter_rows()
+              if ttc == ttc and ttc < SEVERE_TTC_S}
+    assert human_run.metrics["ttc_severe"] == len(severe)
+
+
 def test_same_seed_identical_trajectories(human_run):
     again = run(four_way(), "human", seed=3, safety=True)
     assert again.trajectories.equals(human_run.trajectories)

@@ -35,7 +35,9 @@ Definitions (all over the measured window, after the warm-up, unless said otherw
     The insertion backlog (:mod:`ecorust.sumo.backlog`), counted and reported with every run,
     never silently dropped.
 Safety (SUMO ``device.ssm``; conflicts that begin after the warm-up)
-    ``conflicts``, ``ttc_min_s`` (mean of each conflict's minimum TTC, over the conflicts whose TTC is
+    ``conflicts`` (distinct conflicts: the device logs each in the output of both vehicles, and
+    :func:`encounters` merges the two records; ``SimulationResult.conflicts`` keeps the raw records),
+    ``ttc_min_s`` (mean of each conflict's minimum TTC, over the conflicts whose TTC is
     within the device's 3-s threshold: :func:`mean_conflict_ttc`), ``ttc_severe`` (the
     number of conflicts whose minimum TTC is below :data:`SEVERE_TTC_S`, 1.5 s: a count, so that
     fewer mild conflicts cannot make it look worse the way they move the mean), ``pet_s`` (mean PET),
@@ -73,6 +75,7 @@ __all__ = [
     "SSM_TTC_THRESHOLD_S",
     "mean_conflict_ttc",
     "severe_conflicts",
+    "encounters",
     "run_co2_per_vehicle",
     "score_co2",
 ]
@@ -183,6 +186,33 @@ def mean_conflict_ttc(conflicts: pl.DataFrame, threshold_s: float = SSM_TTC_THRE
     ttc = _defined_ttc(conflicts)
     ttc = ttc[ttc <= threshold_s]
     return float(ttc.mean()) if len(ttc) else math.nan
+
+
+def encounters(conflicts: pl.DataFrame) -> pl.DataFrame:
+    """One row per conflict: SUMO's SSM device logs a conflict in the output of each equipped vehicle, so with
+    every vehicle equipped each appears twice, once with either vehicle as the ego (same begin time). The mirror
+    records of one (unordered vehicle pair, begin) are merged: minimum TTC and PET, maximum DRAC, the other
+    columns of the first record. A conflict logged by one vehicle only is kept as it is.
+
+    Examples
+    --------
+    >>> t = pl.DataFrame({"ego": ["a", "b", "a"], "foe": ["b", "a", "c"], "begin": [1.0, 1.0, 5.0],
+    ...                   "ttc_s": [0.4, 0.4, 2.0], "drac_mps2": [3.5, 3.1, 0.2], "pet_s": [float("nan")] * 3})
+    >>> encounters(t).select("ego", "foe", "ttc_s", "drac_mps2").rows()
+    [('a', 'b', 0.4, 3.5), ('a', 'c', 2.0, 0.2)]
+    """
+    if not conflicts.height:
+        return conflicts
+    merged = {"ttc_s": "min", "pet_s": "min", "drac_mps2": "max"}
+    aggregations = [
+        getattr(pl.col(c).fill_nan(None), merged[c])().fill_null(float("nan")).alias(c) if c in merged
+        else pl.col(c).first()
+        for c in conflicts.columns if c != "begin"
+    ]
+    return (conflicts.with_columns(_a=pl.min_horizontal("ego", "foe"), _b=pl.max_horizontal("ego", "foe"))
+            .group_by("_a", "_b", "begin", maintain_order=True)
+            .agg(*aggregations)
+            .select(conflicts.columns))
 
 
 def severe_conflicts(conflicts: pl.DataFrame, threshold_s: float = SEVERE_TTC_S) -> int:
@@ -396,17 +426,19 @@ def build_result(
     else:
         conflicts = conflicts.with_columns(max_speed_mps=pl.lit(None, pl.Float64), speed_difference_mps=pl.lit(None, pl.Float64))
 
+    distinct = encounters(conflicts)  # the device logs each conflict once per vehicle: count it once
+
     def nanmean(column: str) -> float:
-        if not conflicts.height:
+        if not distinct.height:
             return math.nan
-        values = conflicts[column].drop_nulls().to_numpy().astype(float)
+        values = distinct[column].drop_nulls().to_numpy().astype(float)
         values = values[np.isfinite(values)]
         return float(values.mean()) if len(values) else math.nan
 
     metrics.update(
-        conflicts=float(conflicts.height),
-        ttc_min_s=mean_conflict_ttc(conflicts),
-        ttc_severe=float(severe_conflicts(conflicts)),
+        conflicts=float(distinct.height),
+        ttc_min_s=mean_conflict_ttc(distinct),
+        ttc_severe=float(severe_conflicts(distinct)),
         pet_s=nanmean("pet_s"),
         drac_max_mps2=nanmean("drac_mps2"),
         max_speed_mps=nanmean("max_speed_mps"),
