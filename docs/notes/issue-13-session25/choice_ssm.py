@@ -45,6 +45,20 @@ def read(folders: list[Path], kind: str, intersection: str) -> pl.DataFrame:
     return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
 
 
+def inputs(combine: str, select: str, folders: str) -> tuple[pl.DataFrame, list[str], dict[tuple[float, str], list[Path]]]:
+    """The E runs of ``--combine`` (failed ones left out, with their adoption), the candidates of ``--select`` and
+    the SSM folders of ``--folders`` by (adoption, candidate)."""
+    runs = measure.with_adoption(measure.combined_runs([ROOT / f for f in combine.split(",")]))
+    runs = runs.filter(~pl.col("failed").fill_null(False))
+    candidates = [c for c in select.split(";") if c]
+    sources: dict[tuple[float, str], list[Path]] = {}
+    for item in folders.split(";"):
+        key, paths = item.rsplit("=", 1)
+        level, candidate = key.split("|", 1)
+        sources[(float(level), candidate)] = [ROOT / f for f in paths.split("+")]
+    return runs, candidates, sources
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--combine", default=COMBINE)
@@ -57,14 +71,7 @@ def main() -> None:
                              "chosen; session 26's `safe_choice.py` writes one)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
-    runs = measure.with_adoption(measure.combined_runs([ROOT / f for f in args.combine.split(",")]))
-    runs = runs.filter(~pl.col("failed").fill_null(False))
-    candidates = [c for c in args.select.split(";") if c]
-    sources: dict[tuple[float, str], list[Path]] = {}
-    for item in args.folders.split(";"):
-        key, folders = item.rsplit("=", 1)
-        level, candidate = key.split("|", 1)
-        sources[(float(level), candidate)] = [ROOT / f for f in folders.split("+")]
+    runs, candidates, sources = inputs(args.combine, args.select, args.folders)
     chosen_rows = []
     for suite in args.suites.split(","):
         mine = runs.filter(pl.col("suite") == suite)
