@@ -316,7 +316,7 @@ def warm_start(model: Any, init_from: str | os.PathLike[str]) -> str:
     ``init_from`` is either a run's ``checkpoint.pt`` (actor and critic are loaded) or an exported policy
     (a folder with ``policy.safetensors`` + ``policy.json``, or either file): then only the actor and its
     log-std are loaded and the critic keeps its fresh initialisation — which is what a critic warm-up
-    (``PPOConfig.critic_warmup``) is for, so a shipped policy can be fine-tuned without its run folder.
+    (``PPOConfig.critic_warmup_updates``) is for, so a shipped policy can be fine-tuned without its run folder.
     Raises :class:`ConfigError` when the path holds neither, or the networks' shapes differ.
     """
     import torch
