@@ -264,10 +264,9 @@ def main() -> None:
             for variant in ("pi1", "pi2"):
                 if over():
                     sys.exit(0)
+                # A done step is skipped by `train` before its start matters: look for one only when it runs.
                 done = (args.policies / partition / variant / "train.json").is_file() and not args.force
-                base = None if adoption == 100 else (args.runs / f"adoption100-{name}" / variant / "checkpoint.pt"
-                                                     if done else warm_start_source(name, variant, args.runs,
-                                                                                    args.policies))
+                base = None if adoption == 100 or done else warm_start_source(name, variant, args.runs, args.policies)
                 fresh |= train(partition, variant, args.runs, args.policies, args.fine_updates if base else args.updates,
                                10 if base else 20, base, args.workers, args.force).get("fresh", False)
             if over():
