@@ -103,18 +103,33 @@ def unsafe_pairs(sources: dict[tuple[float, str], list[Path]], human: Path, inte
                                       "ttc05": pl.Int64, "ttc05_h": pl.Int64, "drac3": pl.Int64, "drac3_h": pl.Int64})
 
 
-def share_line(mine: pl.DataFrame, human: pl.DataFrame, candidates: list[str], level: float, cross: bool) -> str:
+def share_line(mine: pl.DataFrame, human: pl.DataFrame, candidates: list[str], level: float, cross: bool,
+               reference: pl.DataFrame | None = None) -> str:
+    """E at 100 % and at ``level`` and the share, 95 % bootstrap over intersections (4,000 draws, seed 0, the same
+    intersections at both levels); with ``reference`` (another choice's runs) also E(``level``) over *its* 100 % E."""
     top = share.chosen_sums(mine, human, candidates, 1.0, cross)
     low = share.chosen_sums(mine, human, candidates, level, cross)
     j = top.join(low, on="intersection", suffix="_low").sort("intersection")
+    if reference is not None:
+        ref_human = reference.filter(pl.col("controller") == "human")
+        j = j.join(share.chosen_sums(reference, ref_human, candidates, 1.0, cross), on="intersection", suffix="_ref").sort("intersection")
     c, h, cl, hl = (j[k].to_numpy() for k in ("c", "h", "c_low", "h_low"))
     idx = np.random.default_rng(0).integers(0, j.height, (4000, j.height))
     e_top, e_low = 1 - c.sum() / h.sum(), 1 - cl.sum() / hl.sum()
+    e_top_draws = 1 - c[idx].sum(1) / h[idx].sum(1)
     e_low_draws = 1 - cl[idx].sum(1) / hl[idx].sum(1)
-    ratio = e_low_draws / (1 - c[idx].sum(1) / h[idx].sum(1))
-    return (f"E(1) {100 * e_top:5.2f} %  E({level:g}) {100 * e_low:5.2f} % [{100 * np.percentile(e_low_draws, 2.5):.2f}, "
+    ratio = e_low_draws / e_top_draws
+    line = (f"E(1) {100 * e_top:5.2f} % [{100 * np.percentile(e_top_draws, 2.5):.2f}, {100 * np.percentile(e_top_draws, 97.5):.2f}]"
+            f"  E({level:g}) {100 * e_low:5.2f} % [{100 * np.percentile(e_low_draws, 2.5):.2f}, "
             f"{100 * np.percentile(e_low_draws, 97.5):.2f}]  share {100 * e_low / e_top:5.1f} % "
             f"[{100 * np.percentile(ratio, 2.5):.1f}, {100 * np.percentile(ratio, 97.5):.1f}]")
+    if reference is not None:
+        cr, hr = j["c_ref"].to_numpy(), j["h_ref"].to_numpy()
+        e_ref = 1 - cr.sum() / hr.sum()
+        over_ref = e_low_draws / (1 - cr[idx].sum(1) / hr[idx].sum(1))
+        line += (f"  of the unconstrained E(1) {100 * e_low / e_ref:5.1f} % [{100 * np.percentile(over_ref, 2.5):.1f}, "
+                 f"{100 * np.percentile(over_ref, 97.5):.1f}]")
+    return line
 
 
 def main() -> None:
@@ -160,8 +175,9 @@ def main() -> None:
                                     for i, c in choice.iter_rows()]
             for level in [lv for lv in levels if lv < 1.0]:
                 for cross in (False, True):
+                    reference = runs.filter(pl.col("suite") == suite) if label == "safe" else None
                     print(f"{suite:11s} {label:13s} {'cross' if cross else 'in sample':9s} "
-                          + share_line(mine, human, candidates, level, cross))
+                          + share_line(mine, human, candidates, level, cross, reference))
     pl.DataFrame(chosen_rows).write_csv(args.out / "chosen.csv")
     print("unsafe (level, candidate): " + ", ".join(f"{lv:g} {c} {n}" for lv, c, n in
           unsafe.group_by("adoption", "controller").len().sort("adoption", "controller").iter_rows()))
